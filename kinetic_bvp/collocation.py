@@ -128,53 +128,74 @@ class Collocation:
     Parameters of the NLP: ``[theta, h_1..h_N, x_scale, p_scale]``.
     """
 
-    def __init__(self, bvp: BVP, n_intervals: int, degree: int = 3, scheme: str = "radau"):
+    def __init__(self, bvp: BVP, n_intervals: int, degree: int = 3, scheme: str = "radau",
+                 formulation: str = "map"):
         if n_intervals < 1:
             raise ValueError(f"n_intervals must be >= 1, got {n_intervals}")
         if not 1 <= degree <= 9:
             raise ValueError(f"degree must be between 1 and 9, got {degree}")
+        if formulation not in ("map", "sx"):
+            raise ValueError(f"formulation must be 'map' or 'sx', not {formulation!r}")
         t0 = time.perf_counter()
         self.bvp, self.N, self.K, self.scheme = bvp, n_intervals, degree, scheme
+        self.formulation = formulation
         self.tau, self.C, self.D, self.B = collocation_matrices(degree, scheme)
         nx, npar, K, N = bvp.n_x, bvp.n_p, degree, n_intervals
         self.block = nx * (K + 1)
         self.n_w = N * self.block + nx + npar
-        w = ca.SX.sym("w", self.n_w)
-        theta = ca.SX.sym("theta", bvp.n_theta)
-        h = ca.SX.sym("h", N)
-        xs = ca.SX.sym("x_scale", nx)
-        ps = ca.SX.sym("p_scale", npar)
         self.n_par = bvp.n_theta + N + nx + npar
-
-        Z = ca.reshape(w[:N * self.block], nx, N * (K + 1))          # scaled, interval by interval
-        Zr = [Z[:, r::K + 1] for r in range(K + 1)]                    # r-th node of every interval
+        interval = self.interval_function()
+        # "map": MX graph calling the one-interval SX function mapped over the N intervals, so
+        # the symbolic build (and the derivatives CasADi builds for Newton and IPOPT) costs the
+        # same for 10 or 10,000 intervals; "sx": the same graph expanded to one SX expression
+        # (build time linear in N, slightly cheaper evaluations on small meshes).
+        Sym = ca.MX if formulation == "map" else ca.SX
+        w = Sym.sym("w", self.n_w)
+        theta = Sym.sym("theta", bvp.n_theta)
+        h = Sym.sym("h", N)
+        xs = Sym.sym("x_scale", nx)
+        ps = Sym.sym("p_scale", npar)
+        Zcols = ca.reshape(w[:N * self.block], self.block, N)     # one column per interval
         x_end = w[N * self.block:N * self.block + nx]
-        p_sc = w[N * self.block + nx:]
-        p_phys = p_sc * ps
-        xs_mat = ca.repmat(xs, 1, N)
-        # physical states at the collocation points, all intervals: columns j*N + i
-        Xc = ca.horzcat(*[Zr[j] * xs_mat for j in range(1, K + 1)])
-        fmap = bvp.rhs.map(N * K)
-        Fc = fmap(Xc, p_phys, theta)
-        hrow = ca.repmat(h.T, nx, 1)
-        rows = []
-        for j in range(1, K + 1):
-            deriv = sum(self.C[r, j] * Zr[r] for r in range(K + 1))
-            rows.append(deriv - hrow * Fc[:, (j - 1) * N:j * N] / xs_mat)
-        nxt = ca.horzcat(Zr[0][:, 1:], x_end) if N > 1 else x_end
-        cont = sum(self.D[r] * Zr[r] for r in range(K + 1)) - nxt
-        rows.append(cont)
-        Gmat = ca.vertcat(*rows)                                      # (nx*(K+1)) x N
-        xa = Zr[0][:, 0] * xs
+        p_phys = w[N * self.block + nx:] * ps
+        nxt = ca.horzcat(Zcols[:nx, 1:], x_end) if N > 1 else x_end
+        imap = interval.map(N)
+        Gmat = imap(Zcols, nxt, h.T, xs, p_phys, theta)             # (nx*(K+1)) x N
+        xa = Zcols[:nx, 0] * xs
         xb = x_end * xs
-        g = ca.vertcat(bvp.bca(xa, p_phys, theta), ca.vec(Gmat), bvp.bcb(xb, p_phys, theta))
+        ga, gb = bvp.bca(xa, p_phys, theta), bvp.bcb(xb, p_phys, theta)
+        g = ca.vertcat(ga, ca.vec(Gmat), gb)
         self.n_g = g.numel()
         assert self.n_g == self.n_w, (self.n_g, self.n_w)
         P = ca.vertcat(theta, h, xs, ps)
         self.w_sym, self.P_sym, self.g_sym = w, P, g
         self.g_fun = ca.Function("g", [w, P], [g])
+        self._args = (Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb)
+        self._jac = None
         self.build_time = time.perf_counter() - t0
         self._solvers = {}
+
+    def interval_function(self):
+        """The K collocation equations and the continuity condition of one interval (SX).
+
+        Inputs: the scaled node values [x_i, X_i1..X_iK] (stacked), the scaled start of
+        the next interval, h_i, x_scale, p (physical), theta.  Output, stacked: for
+        j = 1..K, sum_r C_rj z_r - h f(x_scale z_j) / x_scale, then sum_r D_r z_r - z_next.
+        """
+        bvp, K, nx = self.bvp, self.K, self.bvp.n_x
+        z = ca.SX.sym("z", nx * (K + 1))
+        zn = ca.SX.sym("z_next", nx)
+        h = ca.SX.sym("h")
+        xs = ca.SX.sym("x_scale", nx)
+        p = ca.SX.sym("p", bvp.n_p)
+        th = ca.SX.sym("theta", bvp.n_theta)
+        zr = [z[r * nx:(r + 1) * nx] for r in range(K + 1)]
+        rows = []
+        for j in range(1, K + 1):
+            deriv = sum(self.C[r, j] * zr[r] for r in range(K + 1))
+            rows.append(deriv - h * bvp.rhs(zr[j] * xs, p, th) / xs)
+        rows.append(sum(self.D[r] * zr[r] for r in range(K + 1)) - zn)
+        return ca.Function("interval", [z, zn, h, xs, p, th], [ca.vertcat(*rows)])
 
     # -- layout helpers ---------------------------------------------------
     def pack(self, Zphys: np.ndarray, x_end: np.ndarray, p: np.ndarray, xs, ps) -> np.ndarray:
@@ -242,7 +263,9 @@ class Collocation:
             nlp = {"x": self.w_sym, "p": self.P_sym, "f": 0, "g": self.g_sym}
             s = ca.nlpsol("colloc", "ipopt", nlp, opts)
         elif kind == "newton":
-            opts = {"abstol": 1e-10, "max_iter": 50, "error_on_fail": False}
+            # the assembled block-banded Jacobian and a sparse LU (the default "qr" is slower)
+            opts = {"abstol": 1e-10, "max_iter": 50, "error_on_fail": False,
+                    "jacobian_function": self.jac_g_fun(), "linear_solver": "csparse"}
             opts.update(options or {})
             s = ca.rootfinder("colloc_newton", "newton", self.g_fun, opts)
         else:
@@ -252,7 +275,64 @@ class Collocation:
 
     def jacobian_function(self):
         """CasADi function (w, P) -> sparse constraint Jacobian dg/dw."""
-        return ca.Function("jac_g", [self.w_sym, self.P_sym], [ca.jacobian(self.g_sym, self.w_sym)])
+        f = self.jac_g_fun()
+        return ca.Function("jac_g", [self.w_sym, self.P_sym], [f(self.w_sym, self.P_sym)[0]])
+
+    def tangent(self, w, P, dP):
+        """First-order change of the solution for a change dP of the NLP parameters.
+
+        dw = -(dg/dw)^-1 (dg/dP dP) at (w, P): the implicit-function-theorem predictor of
+        continuation (dg/dP dP by one forward-mode directional derivative, dg/dw the
+        assembled Jacobian, factorised by sparse LU).
+        """
+        if getattr(self, "_jtimes", None) is None:
+            dPs = type(self.P_sym).sym("dP", self.n_par)
+            self._jtimes = ca.Function("dg_dP", [self.w_sym, self.P_sym, dPs],
+                                       [ca.jtimes(self.g_sym, self.P_sym, dPs)])
+            self._linsol = ca.Linsol("tangent_lu", "csparse", self.jac_g_fun().sparsity_out(0))
+        J, _ = self.jac_g_fun()(w, P)
+        r = self._jtimes(w, P, dP)
+        return -np.array(self._linsol.solve(J, r)).ravel()
+
+    def jac_g_fun(self):
+        """CasADi function (w, P) -> (dg/dw, g), assembled from per-interval Jacobians.
+
+        The Jacobian of the one-interval function (a dense block: its K+1 node values,
+        the next interval's start and p) is derived once (SX) and mapped over the
+        intervals; its entries are scattered into the block-banded pattern of dg/dw
+        by one gather and a sparsity cast.  Evaluating it costs one pass over the
+        intervals, and building it costs the same for any N (AD of the whole MX graph
+        would sweep it once per colour of the pattern).
+        """
+        if self._jac is not None:
+            return self._jac
+        Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = self._args
+        bvp, nx, N, blk, npar = self.bvp, self.bvp.n_x, self.N, self.block, self.bvp.n_p
+        interval = self.interval_function()
+        z, zn, hh, xss, th = (interval.sx_in(i) for i in (0, 1, 2, 3, 5))
+        pw = ca.SX.sym("p_scaled", npar)
+        pss = ca.SX.sym("p_scale", npar)
+        r = interval(z, zn, hh, xss, pw * pss, th)
+        jz = ca.jacobian(r, ca.vertcat(z, zn, pw))                  # blk x (blk + nx + n_p), sparse
+        jint = ca.Function("interval_jac", [z, zn, pw, hh, xss, pss, th], [jz, r])
+        vals, rmid = jint.map(N)(Zcols, nxt, self.w_sym[N * blk + nx:], h.T, xs, ps, theta)
+        # global (row, column) of every mapped nonzero: block i, then column-major inside it
+        rk, ck = (np.asarray(v) for v in jz.sparsity().get_triplet())
+        i = np.arange(N)[:, None]
+        rows_i = (self.bvp.n_a + i * blk + rk[None, :]).ravel()
+        cols_i = np.where(ck[None, :] < blk + nx, i * blk + ck[None, :],
+                          N * blk + nx + (ck[None, :] - blk - nx)).ravel()
+        order = np.lexsort((rows_i, cols_i))                         # column-major
+        sp_mid = ca.Sparsity.triplet(self.n_g, self.n_w, rows_i[order].tolist(), cols_i[order].tolist())
+        assert sp_mid.nnz() == len(order)
+        J_mid = ca.sparsity_cast(vals.nz[order.tolist()], sp_mid)
+        n_a = self.bvp.n_a
+        # boundary rows: small, by AD of their own expressions
+        Ja = ca.jacobian(ga, self.w_sym)
+        Jb = ca.jacobian(gb, self.w_sym)
+        J = J_mid + ca.vertcat(Ja, type(Ja)(N * blk, self.n_w), Jb)
+        self._jac = ca.Function("jac_g", [self.w_sym, self.P_sym], [J, ca.vertcat(ga, ca.vec(rmid), gb)])
+        return self._jac
 
 
 # ---------------------------------------------------------------------------

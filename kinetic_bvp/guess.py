@@ -24,6 +24,7 @@ import numpy as np
 
 from . import boundary as bc
 from . import model as mdl
+from . import rheology as rh
 
 
 def _top_state(nu_top, P, opts):
@@ -137,3 +138,34 @@ def shooting_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray, n_steps: 
     ynodes = t_nodes * H
     X = np.vstack([np.interp(ynodes, y[order], q[order]) for q in cols])
     return X, H
+
+
+def dense_core_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray):
+    """(physical node values nx x len(t_nodes), H) of a guess built from the dense-core relations.
+
+    The local rheology of the dense core (eq. 26 with S/p = tan theta) gives the
+    volume fraction nu_c; the flow depth is H = hold-up / nu_c, the pressure and
+    shear stress are hydrostatic, p = cos(theta) (hold-up - V) + p_top and S = p tan theta
+    (eqs 29, 31), T = p / phi(nu_c) (eq. 2), u is the integral of S / mu (eq. 30)
+    from a slip velocity of T^1/2, and Q = 0 (the energy balance is local, eq. 21).
+    It is good where the flow is dense throughout (low inclinations, thick flows);
+    elsewhere the solver reaches the case by continuation from such a guess.
+    """
+    P = mdl.unpack_parameters(theta)
+    th, e, c, hold = P["inclination_rad"], P["restitution"], P["chain_constant"], P["holdup"]
+    mu = math.tan(th)
+    nu_c = float(rh.solid_fraction_core(e, c, mu, nu_singular=opts.nu_singular,
+                                        coefficient=opts.torquato_coefficient))
+    nu_c = min(max(nu_c, opts.nu_switch + 0.02), opts.nu_singular * (1.0 - 1e-3))
+    H = hold / nu_c
+    y = np.asarray(t_nodes, float) * H
+    nu = np.full_like(y, nu_c)
+    V = nu_c * y
+    p = math.cos(th) * (hold - V) + bc.top_pressure(1.0, 1.0, 1.0, P["top_pressure"])
+    S = mu * p
+    m = mdl.material_functions(nu, np.ones_like(nu), S, e, c, opts)
+    T = p / m.phi
+    m = mdl.material_functions(nu, T, S, e, c, opts)
+    du = S / m.mu
+    u = np.sqrt(T[0]) + np.concatenate([[0.0], np.cumsum(0.5 * (du[1:] + du[:-1]) * np.diff(y))])
+    return np.vstack([S, u, nu, 0.0 * y, T, V]), H

@@ -5,12 +5,10 @@
 (:meth:`Collocation.jacobian_function`, CasADi AD, scaled variables and scaled
 equations exactly as the solver sees them) at
 
-* ``at="guess"``: the solver's cold start for the case, i.e. the shot profile
-  (:func:`guess.shooting_guess`) at the case's own parameters on the graded
-  initial mesh (``numerics.intervals``, ``numerics.grading``), with the solver's
-  variable scales (max |x| per state).  This is the start the solver uses when it
-  shoots at the case itself; if shooting finds no root for the case, the first
-  anchor (same inclination, ``numerics.anchor_holdup``) is used and the report says so.
+* ``at="guess"``: the solver's first cold start for the case, the dense-core
+  guess (:func:`guess.dense_core_guess`) at the case's own parameters on the
+  graded initial mesh (``numerics.intervals``, ``numerics.grading``), with the
+  solver's variable scales (max |x| per state).
 * ``at="solution"``: the converged solution (:meth:`InclineSolver.solve`) on its
   final, adapted mesh with the solver's variable scales of that mesh (and H
   scaled by itself).
@@ -67,16 +65,8 @@ def _state_at_guess(solver, theta):
     col = solver.collocation(nm.intervals)
     tn = mesh_nodes(mesh, col.tau)
     th = np.array(theta, float)
-    note = "shot profile at the case's parameters on the graded initial mesh"
-    hold = th[1]
-    g = gs.shooting_guess(th, solver.options, tn, n_steps=int(200 * hold) + 400)
-    if g is None:
-        th[1] = nm.anchor_holdup
-        g = gs.shooting_guess(th, solver.options, tn, n_steps=int(200 * th[1]) + 400)
-        note = (f"no shooting root at hold-up {hold:g}: shot profile at the anchor hold-up "
-                f"{nm.anchor_holdup:g} (same inclination) on the graded initial mesh")
-        if g is None:
-            raise RuntimeError("shooting found no starting profile for the case or its anchor")
+    note = "dense-core guess at the case's parameters (the solver's first cold start) on the graded initial mesh"
+    g = gs.dense_core_guess(th, solver.options, tn)
     X, H0 = g
     X = inc.to_solver(X, solver.options, nm.transformed)
     xs = np.maximum(np.max(np.abs(X), axis=1), 1e-2)

@@ -55,9 +55,10 @@ class Numerics:
     ipopt_tol: float = 1e-10
     max_iter: int = 200
     verify_tol: float = 1e-6
-    anchor_inclination_deg: float = 25.0
+    anchor_inclination_deg: float = 22.0
     anchor_holdup: float = 3.0
     ipopt_max_intervals: int = 200
+    path_defect_factor: float = 100.0
 
 
 def graded_mesh(n: int, grading: float) -> np.ndarray:
@@ -92,8 +93,11 @@ class InclineSolver:
         # meshes of 600+ intervals (issue 4); with it off, eps y'' = y on 10,000 Radau-3
         # intervals solves in one iteration (0.4 s) where the default did not finish in 25 s
         # at 600 intervals.
+        # exact Hessian (built on the mapped one-interval graph, so cheap to build): the
+        # limited-memory approximation was tried and fails more often from cold guesses.
         return {"ipopt.tol": self.numerics.ipopt_tol, "ipopt.constr_viol_tol": self.numerics.ipopt_tol,
-                "ipopt.max_iter": self.numerics.max_iter, "ipopt.mumps_scaling": 0}
+                "ipopt.max_iter": self.numerics.max_iter, "ipopt.mumps_scaling": 0,
+                "ipopt.hessian_approximation": "exact"}
 
     def rhs_numpy(self, theta):
         """t-derivative of the solver states on numpy arrays (for defects and checks)."""
@@ -192,7 +196,7 @@ class InclineSolver:
         return per_state.max(axis=0), per_state
 
     # ------------------------------------------------------------------
-    def _attempt(self, theta, start: MeshFunction, H0: float, mesh=None):
+    def _attempt(self, theta, start: MeshFunction, H0: float, mesh=None, solved: dict | None = None):
         """Solve on a mesh, then refine until the defect meets the tolerance.
 
         Refinement: first redistribute the nodes to equidistribute the defect
@@ -201,7 +205,10 @@ class InclineSolver:
         """
         nm = self.numerics
         mesh = graded_mesh(nm.intervals, nm.grading) if mesh is None else mesh
-        fun, H, st = self.solve_on_mesh(theta, mesh, start, H0)
+        if solved is not None and solved.get("success"):
+            fun, H, st = start, H0, solved        # already solved on this mesh (continuation's last step)
+        else:
+            fun, H, st = self.solve_on_mesh(theta, mesh, start, H0)
         history = [(len(mesh) - 1, st["method"], st["status"], st["iterations"])]
         total_iter, total_wall = st["iterations"], st["wall_time_s"]
         redistributed = 0
@@ -238,12 +245,60 @@ class InclineSolver:
         st["iterations_total"], st["solve_time_total"], st["history"] = total_iter, total_wall, history
         return fun, H, st
 
+    def predict(self, fun: MeshFunction, H: float, theta_from, theta_to):
+        """Tangent predictor: the solution at theta_to to first order from the one at theta_from.
+
+        dw = -(dg/dw)^-1 dg/dtheta (theta_to - theta_from) on fun's mesh (implicit-function
+        theorem, :meth:`Collocation.tangent`).  Returns (MeshFunction, H), or the solution
+        itself (zeroth order) if the tangent is not finite.
+        """
+        col = self.collocation(fun.N)
+        xs = np.maximum(np.max(np.abs(fun.node_values()), axis=1), 1e-2)
+        ps = np.array([max(H, 1e-2)])
+        w = col.pack(fun.Z, fun.x_end, [H], xs, ps)
+        h = np.diff(fun.mesh)
+        P0 = col.parameters(theta_from, h, xs, ps)
+        P1 = col.parameters(theta_to, h, xs, ps)
+        dw = col.tangent(w, P0, P1 - P0)
+        if not np.all(np.isfinite(dw)):
+            return fun, H
+        Z, xe, p = col.unpack(w + dw, xs, ps)
+        return MeshFunction(fun.mesh, fun.tau, Z, xe), float(p[0])
+
+    def _adapt_on_path(self, theta, fun: MeshFunction, H: float, st: dict):
+        """Keep the mesh fitted to the solution along a continuation path.
+
+        If the defect exceeds ``path_defect_factor * defect_tol``, the nodes are
+        redistributed to equidistribute it (same N, the NLP already built) or, if the
+        redistributed solve fails or the defect stays above, N is doubled (up to
+        ``max_intervals``); the solution is re-solved at the same parameters.  Layers that
+        sharpen along the path (the dilute top layer at steep slopes) then stay resolved,
+        and the corrector does not stall on an under-resolved discrete problem.
+        """
+        nm = self.numerics
+        err, _ = self.defect_per_interval(fun, H, theta, st["x_scale"])
+        if err.max() <= nm.path_defect_factor * nm.defect_tol:
+            return fun, H, st, fun.mesh
+        for n_new in (fun.N, 2 * fun.N):
+            if n_new > nm.max_intervals:
+                break
+            new_mesh = equidistribute(fun.mesh, err, nm.degree + 1, n_new)
+            f2, H2, st2 = self.solve_on_mesh(theta, new_mesh, fun, H, method="newton")
+            if st2["success"]:
+                err2, _ = self.defect_per_interval(f2, H2, theta, st2["x_scale"])
+                fun, H, st, err = f2, H2, st2, err2
+                if err2.max() <= nm.path_defect_factor * nm.defect_tol:
+                    break
+        return fun, H, st, fun.mesh
+
     def continuation(self, theta_from, sol_from: "Solution", theta_to, max_steps: int = 80,
                      progress=None):
         """Follow solutions from theta_from to theta_to (hold-up interpolated geometrically).
 
-        Adaptive step in the path parameter s in [0, 1]: grow by 1.6 after a success,
-        halve after a failure, give up below 1/1024.  Returns (fun, H, stats, path).
+        Natural-parameter continuation in s in [0, 1] with a tangent predictor
+        (:meth:`predict`) and Newton (IPOPT on small steps) as corrector.  Adaptive step:
+        grow by 1.6 after a success in at most 6 iterations, halve after a failure (the
+        step is rejected), give up below 1/1024.  Returns (fun, H, stats, path).
         """
         theta_from, theta_to = np.asarray(theta_from, float), np.asarray(theta_to, float)
         ih = mdl.PARAMETER_NAMES.index("holdup")
@@ -258,23 +313,20 @@ class InclineSolver:
         # continue on the starting solution's own mesh (already adapted to its layers):
         # interpolating it onto a coarser mesh moves it away from that mesh's discrete solution
         mesh = fun.mesh
-        prev = None                      # (s, Z, x_end, H) of the step before, for the secant predictor
+        last = None                      # stats of the last successful solve
         while s < 1.0 - 1e-12 and steps < max_steps:
             steps += 1
             s_try = min(1.0, s + ds)
             th = at(s_try)
-            start, Hg = fun, H * th[ih] / at(s)[ih]
-            if prev is not None:
-                a = (s_try - s) / (s - prev[0])
-                start = MeshFunction(mesh, fun.tau, fun.Z + a * (fun.Z - prev[1]),
-                                     fun.x_end + a * (fun.x_end - prev[2]))
-                Hg = H + a * (H - prev[3])
+            start, Hg = self.predict(fun, H, at(s), th)
             f2, H2, st = self.solve_on_mesh(th, mesh, start, Hg, method="newton" if ds > 0.02 else "auto")
             path.append((s_try, st["status"], st["iterations"]))
             if st["success"]:
-                prev = (s, fun.Z, fun.x_end, H)
+                last = st
                 fun, H, s = f2, H2, s_try
                 ds = min(1.0, ds * (1.6 if st["iterations"] <= 6 else 1.0))
+                if s < 1.0 - 1e-12:
+                    fun, H, last, mesh = self._adapt_on_path(th, fun, H, last)
             else:
                 ds *= 0.5
                 if ds < 1.0 / 1024:
@@ -282,44 +334,55 @@ class InclineSolver:
         if s < 1.0 - 1e-12:
             return None, None, {"status": f"too many steps (max {max_steps})", "path": path,
                                 "reached": s}, path
-        return fun, H, {"status": "ok", "path": path}, path
+        return fun, H, {"status": "ok", "path": path, "last": last}, path
 
     # ------------------------------------------------------------------
     def anchor_candidates(self, theta):
-        """Thin flows to shoot at: the case itself if thin, the case's inclination at thin
-        hold-ups, then the numerics' anchor (25 deg, hold-up 3 by default)."""
+        """Starting cases for a cold start, in the order tried: (how, inclination, hold-up).
+
+        First the dense-core guess at the case itself, then the dense-core guess at the
+        anchor inclination (22 deg by default, where the guess converges for hold-ups
+        from 1 to 40) and the case's hold-up (at most 40), then at the anchor hold-up;
+        last, solutions shot from the free surface at thin flows (:mod:`kinetic_bvp.guess`).
+        Every start but the first is followed by continuation to the case.
+        """
         nm = self.numerics
         P = mdl.unpack_parameters(theta)
         incl, hold = math.degrees(P["inclination_rad"]), P["holdup"]
-        cands = [(incl, nm.anchor_holdup), (incl, 6.0)]
+        a_incl = min(incl, nm.anchor_inclination_deg)
+        cands = [("guess", incl, hold), ("guess", a_incl, min(hold, 40.0)),
+                 ("guess", a_incl, nm.anchor_holdup),
+                 ("shoot", incl, nm.anchor_holdup), ("shoot", incl, 6.0)]
         if hold <= 12.0:
-            cands.append((incl, hold))
-        cands.append((incl, 10.0))
-        cands.append((nm.anchor_inclination_deg, nm.anchor_holdup))
+            cands.append(("shoot", incl, hold))
         seen = []
         for c in cands:
             if c not in seen:
                 seen.append(c)
         return seen
 
-    def anchor(self, theta, inclination_deg, holdup):
-        """A solution at (inclination, hold-up) with the case's material, by shooting + collocation."""
+    def anchor(self, theta, inclination_deg, holdup, how: str = "guess"):
+        """A solution at (inclination, hold-up) with the case's material, from the dense-core
+        guess (``how="guess"``) or by shooting (``"shoot"``), solved by collocation."""
         nm = self.numerics
         th = np.array(theta, float)
         th[0], th[1] = math.radians(inclination_deg), holdup
         mesh = graded_mesh(nm.intervals, nm.grading)
         col = self.collocation(nm.intervals)
         tn = mesh_nodes(mesh, col.tau)
-        g = gs.shooting_guess(th, self.options, tn, n_steps=int(200 * holdup) + 400)
+        if how == "guess":
+            g = gs.dense_core_guess(th, self.options, tn)
+        else:
+            g = gs.shooting_guess(th, self.options, tn, n_steps=int(200 * holdup) + 400)
         if g is None:
             return None
         X, H0 = g
         X = inc.to_solver(X, self.options, nm.transformed)
         start = MeshFunction(mesh, col.tau, X[:, :-1], X[:, -1])
-        fun, H, st = self.solve_on_mesh(th, mesh, start, H0)
+        fun, H, st = self.solve_on_mesh(th, mesh, start, H0, method="newton" if how == "guess" else "auto")
         if not st["success"]:
             return None
-        return th, fun, H
+        return th, fun, H, st
 
     def solve(self, theta, warm: "Solution | None" = None, cold_fallback: bool = True) -> "Solution":
         """Solve one case; ``warm`` is a neighbouring solution to start from (continuation).
@@ -349,25 +412,30 @@ class InclineSolver:
         if warm is None:
             tried = []
             fun = None
-            for incl, hold in self.anchor_candidates(theta):
-                a = self.anchor(theta, incl, hold)
+            for how, incl, hold in self.anchor_candidates(theta):
+                a = self.anchor(theta, incl, hold, how)
+                what = "dense-core guess" if how == "guess" else "shooting"
                 if a is None:
-                    tried.append(f"({incl:g} deg, hold-up {hold:g}): no shooting root")
+                    tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}): "
+                                 + ("Newton did not converge" if how == "guess" else "no shooting root"))
                     continue
-                th_a, fun_a, H_a = a
+                th_a, fun_a, H_a, st_a = a
+                if np.allclose(th_a, theta):
+                    fun, H, cst, cont_path = fun_a, H_a, {"status": "ok", "last": st_a}, []
+                    break
                 anchor_sol = Solution.from_mesh(th_a, fun_a, H_a, self, {"status": "anchor"})
                 fun, H, cst, cont_path = self.continuation(th_a, anchor_sol, theta)
                 if fun is not None:
                     break
-                tried.append(f"({incl:g} deg, hold-up {hold:g}): continuation stopped at path "
-                             f"parameter {cst.get('reached', 0.0):.3f} ({cst['status']})")
+                tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}), then continuation: stopped at "
+                             f"path parameter {cst.get('reached', 0.0):.3f} ({cst['status']})")
             if fun is None:
                 return Solution.failure(theta, self, "no_start",
                                         "no starting solution: " + "; ".join(tried) + ". The case may have "
                                         "no steady solution connected to these thin flows (the volume "
                                         "fraction reaching 0.60, or a fold in the hold-up); try a warm start "
                                         "from a converged neighbour.", time.perf_counter() - t_start)
-        fun, H, st = self._attempt(theta, fun, H, mesh=fun.mesh)
+        fun, H, st = self._attempt(theta, fun, H, mesh=fun.mesh, solved=cst.get("last"))
         st["continuation_steps"] = len(cont_path)
         st["continuation_path"] = cont_path
         sol = Solution.from_mesh(theta, fun, H, self, st)
