@@ -70,7 +70,7 @@ NUMERICS_RANGES = {
     "max_refinements": (0, 20), "max_intervals": (4, 200000), "ipopt_tol": (1e-14, 1e-4),
     "max_iter": (1, 100000), "verify_tol": (1e-14, 1e-2), "anchor_inclination_deg": (1.0, 89.0),
     "anchor_holdup": (0.1, 100.0), "ipopt_max_intervals": (0, 200000),
-    "path_defect_factor": (1.0, 1e8),
+    "path_defect_factor": (1.0, 1e8), "time_limit_s": (0.1, 86400.0),
 }
 NUMERICS_INTEGERS = {"intervals", "degree", "max_refinements", "max_intervals", "max_iter", "ipopt_max_intervals"}
 NUMERICS_CHOICES = {"scheme": ("radau", "legendre"), "transformed": (True, False)}

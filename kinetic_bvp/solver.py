@@ -20,7 +20,8 @@ Algorithm (one case):
 Statuses (``Solution.outcome``): ``converged``; ``solver_failed`` (IPOPT did not
 converge: the message names the largest residual, its equation and depth);
 ``not_verified`` (IPOPT converged but a check failed); ``continuation_failed``;
-``no_start`` (no starting solution could be built); ``solver_error`` (an exception
+``no_start`` (no starting solution could be built); ``time_limit``
+(``numerics.time_limit_s`` reached: the message says where); ``solver_error`` (an exception
 in one case, reported by :mod:`kinetic_bvp.runner` without stopping the others).
 """
 from __future__ import annotations
@@ -59,6 +60,7 @@ class Numerics:
     anchor_holdup: float = 3.0
     ipopt_max_intervals: int = 200
     path_defect_factor: float = 100.0
+    time_limit_s: float = 120.0
 
 
 def graded_mesh(n: int, grading: float) -> np.ndarray:
@@ -75,6 +77,7 @@ class InclineSolver:
         self.numerics = numerics or Numerics()
         self.bvp = inc.make_bvp(self.options, self.numerics.transformed)
         self._collocations: dict[int, Collocation] = {}
+        self._deadline = None            # wall-clock limit of the current solve (numerics.time_limit_s)
         self.build_time = 0.0
 
     # ------------------------------------------------------------------
@@ -97,6 +100,7 @@ class InclineSolver:
         # limited-memory approximation was tried and fails more often from cold guesses.
         return {"ipopt.tol": self.numerics.ipopt_tol, "ipopt.constr_viol_tol": self.numerics.ipopt_tol,
                 "ipopt.max_iter": self.numerics.max_iter, "ipopt.mumps_scaling": 0,
+                "ipopt.max_wall_time": float(self.numerics.time_limit_s),
                 "ipopt.hessian_approximation": "exact"}
 
     def rhs_numpy(self, theta):
@@ -215,6 +219,9 @@ class InclineSolver:
         for _ in range(nm.max_refinements):
             if not st["success"]:
                 break
+            if self._deadline is not None and time.perf_counter() > self._deadline:
+                st = dict(st, time_limit=True)
+                break
             err, _ = self.defect_per_interval(fun, H, theta, st["x_scale"])
             if err.max() <= nm.defect_tol:
                 break
@@ -315,6 +322,9 @@ class InclineSolver:
         mesh = fun.mesh
         last = None                      # stats of the last successful solve
         while s < 1.0 - 1e-12 and steps < max_steps:
+            if self._deadline is not None and time.perf_counter() > self._deadline:
+                return None, None, {"status": f"time limit ({self.numerics.time_limit_s:g} s) reached",
+                                    "path": path, "reached": s}, path
             steps += 1
             s_try = min(1.0, s + ds)
             th = at(s_try)
@@ -390,10 +400,15 @@ class InclineSolver:
         If continuation from ``warm`` fails, a cold start is tried when ``cold_fallback``.
         """
         t_start = time.perf_counter()
+        self._deadline = t_start + self.numerics.time_limit_s
         theta = np.asarray(theta, float)
         cont_path = []
         if warm is not None:
             fun, H, cst, cont_path = self.continuation(warm.theta, warm, theta)
+            if fun is None and cst["status"].startswith("time limit"):
+                return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                    f"continuation from the converged neighbour reached path parameter "
+                    f"{cst.get('reached', 0.0):.3f} of 1"), time.perf_counter() - t_start)
             if fun is None:
                 if not cold_fallback:
                     P = mdl.unpack_parameters(warm.theta)
@@ -413,6 +428,9 @@ class InclineSolver:
             tried = []
             fun = None
             for how, incl, hold in self.anchor_candidates(theta):
+                if time.perf_counter() > self._deadline:
+                    return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                        "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
                 a = self.anchor(theta, incl, hold, how)
                 what = "dense-core guess" if how == "guess" else "shooting"
                 if a is None:
@@ -441,4 +459,12 @@ class InclineSolver:
         sol = Solution.from_mesh(theta, fun, H, self, st)
         sol.wall_time_s = time.perf_counter() - t_start
         sol.finalize()
+        if not sol.converged and st.get("time_limit"):
+            sol.outcome = "time_limit"
+            sol.message = self._time_limit_message(f"mesh refinement stopped on {fun.N} intervals; "
+                                                   + sol.message)
         return sol
+
+    def _time_limit_message(self, where: str) -> str:
+        return (f"time limit of {self.numerics.time_limit_s:g} s (numerics.time_limit_s) reached: {where}. "
+                "Try a warm start from a converged neighbour, or raise numerics.time_limit_s.")
