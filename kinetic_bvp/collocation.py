@@ -180,7 +180,9 @@ class Collocation:
 
         Inputs: the scaled node values [x_i, X_i1..X_iK] (stacked), the scaled start of
         the next interval, h_i, x_scale, p (physical), theta.  Output, stacked: for
-        j = 1..K, sum_r C_rj z_r - h f(x_scale z_j) / x_scale, then sum_r D_r z_r - z_next.
+        j = 1..K, (sum_r C_rj z_r) / h - f(x_scale z_j) / x_scale, then sum_r D_r z_r - z_next.
+        The collocation rows are divided by h so that they measure the ODE residual itself:
+        a tolerance on them means the same on a mesh of 10 or of 10,000 intervals.
         """
         bvp, K, nx = self.bvp, self.K, self.bvp.n_x
         z = ca.SX.sym("z", nx * (K + 1))
@@ -193,7 +195,7 @@ class Collocation:
         rows = []
         for j in range(1, K + 1):
             deriv = sum(self.C[r, j] * zr[r] for r in range(K + 1))
-            rows.append(deriv - h * bvp.rhs(zr[j] * xs, p, th) / xs)
+            rows.append(deriv / h - bvp.rhs(zr[j] * xs, p, th) / xs)
         rows.append(sum(self.D[r] * zr[r] for r in range(K + 1)) - zn)
         return ca.Function("interval", [z, zn, h, xs, p, th], [ca.vertcat(*rows)])
 

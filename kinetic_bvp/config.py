@@ -73,7 +73,8 @@ NUMERICS_RANGES = {
     "path_defect_factor": (1.0, 1e8), "time_limit_s": (0.1, 86400.0),
 }
 NUMERICS_INTEGERS = {"intervals", "degree", "max_refinements", "max_intervals", "max_iter", "ipopt_max_intervals"}
-NUMERICS_CHOICES = {"scheme": ("radau", "legendre"), "transformed": (True, False)}
+NUMERICS_CHOICES = {"scheme": ("radau", "legendre"), "transformed": (True, False),
+                    "method": ("auto", "newton", "ipopt")}
 
 
 def _suggest(key, valid):

@@ -61,6 +61,7 @@ class Numerics:
     ipopt_max_intervals: int = 200
     path_defect_factor: float = 100.0
     time_limit_s: float = 120.0
+    method: str = "auto"
 
 
 def graded_mesh(n: int, grading: float) -> np.ndarray:
@@ -115,6 +116,10 @@ class InclineSolver:
         return f
 
     # ------------------------------------------------------------------
+    def _method(self, preferred: str) -> str:
+        """The solve method: ``numerics.method`` if it forces one ("newton" or "ipopt"), else ``preferred``."""
+        return preferred if self.numerics.method == "auto" else self.numerics.method
+
     def solve_on_mesh(self, theta, mesh, start: MeshFunction, H0: float, method: str = "auto"):
         """One solve of the collocation system on ``mesh`` from ``start`` (solver variables).
 
@@ -124,9 +129,11 @@ class InclineSolver:
         leaves the physical range).  Returns (fun, H, stats).
         """
         N = len(mesh) - 1
+        method = self._method(method)
         col = self.collocation(N)
         h = np.diff(mesh)
-        if start.N == N and np.allclose(start.mesh, mesh):
+        if start.N == N and len(start.tau) == len(col.tau) and np.allclose(start.tau, col.tau) \
+                and np.allclose(start.mesh, mesh):
             Z0, xe0 = start.Z, start.x_end
         else:
             tn = mesh_nodes(mesh, col.tau)
@@ -158,23 +165,39 @@ class InclineSolver:
                       "wall_time_s": sum(a[3] for a in stats["attempts"]), "g": g})
         return fun, float(p[0]), stats
 
+    @staticmethod
+    def _roundoff_floor(col, P):
+        """Smallest collocation residual round-off lets Newton reach: the rows are
+        (sum_r C_rj z_r)/h - f/x_scale, so 10 eps max_j sum_r |C_rj| / min h (|z| <= 1)."""
+        h = np.asarray(P)[col.bvp.n_theta:col.bvp.n_theta + col.N]
+        return 10.0 * np.finfo(float).eps * float(np.abs(col.C).sum(axis=0).max()) / float(h.min())
+
     def _run(self, m, col, w0, P, lb, ub):
         """One Newton or IPOPT run: (w, g, ok, status, iterations). CasADi's messages are captured."""
         if m == "newton":
             rf = col.solver("newton", {"abstol": self.numerics.ipopt_tol, "max_iter": 20})
+            err = None
             try:
                 w = np.array(rf(w0, P)).ravel()
-            except RuntimeError:  # pragma: no cover - casadi raises on NaN
+                rst = rf.stats()
+            except RuntimeError as e:   # casadi raises on NaN in the first evaluation
                 w = np.full_like(w0, np.nan)
-            rst = rf.stats()
+                err = str(e).strip().splitlines()[-1][:200]
+                rst = {"success": False, "return_status": f"error: {err}", "iter_count": 0}
             g = np.array(col.g_fun(w, P)).ravel()
             finite = bool(np.all(np.isfinite(g)))
-            small = finite and np.max(np.abs(g)) <= 10 * self.numerics.ipopt_tol
+            small = finite and np.max(np.abs(g)) <= max(10 * self.numerics.ipopt_tol, self._roundoff_floor(col, P))
             inside = bool(np.all(w >= lb - 1e-12) and np.all(w <= ub + 1e-12))
-            ok = bool(rst.get("success", False)) and small and inside
-            status = rst.get("return_status", "?")
-            if status == "success" and not ok:
-                status = "left physical range" if not inside else "residual too large"
+            # accepted on our own residual test: Newton also stops (without "success") when its
+            # steps fall below 1e-12 with the residual at the round-off floor, just above abstol
+            ok = small and inside
+            status = rst.get("return_status", "?") or "stopped"
+            if ok:
+                status = "success"
+            elif small:
+                status = "left physical range"
+            elif status == "success":
+                status = "residual too large"
             iters = int(rst.get("iter_count", -1))
         else:
             solver = col.solver("ipopt", self._ipopt_options())
@@ -260,6 +283,9 @@ class InclineSolver:
         itself (zeroth order) if the tangent is not finite.
         """
         col = self.collocation(fun.N)
+        if len(fun.tau) != len(col.tau) or not np.allclose(fun.tau, col.tau):
+            vals = fun(mesh_nodes(fun.mesh, col.tau))     # another degree or scheme: resample
+            fun = MeshFunction(fun.mesh, col.tau, vals[:, :-1], vals[:, -1])
         xs = np.maximum(np.max(np.abs(fun.node_values()), axis=1), 1e-2)
         ps = np.array([max(H, 1e-2)])
         w = col.pack(fun.Z, fun.x_end, [H], xs, ps)

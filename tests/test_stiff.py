@@ -154,13 +154,14 @@ def test_supersensitive_shock_is_flagged(eps):
     # eps y'' = y y' with antisymmetric data: the shock position is set by exp(-1/(2 eps)) terms,
     # the Jacobian is nearly singular and the halved mesh repeats the coarse mesh's shifted shock,
     # so the extrapolated estimate alone would report success (it did: estimate 8e-15, true
-    # error 1e-4 at eps = 0.05).  The next Newton correction J^-1 g exposes it: status 5.  At smaller
-    # eps Newton may also fail outright (status 2); either way, not status 0.
+    # error 1e-4 at eps = 0.05).  The next Newton correction J^-1 g exposes it (status 5), or Newton
+    # fails outright on the halved mesh (status 2; with the collocation rows scaled by 1/h, the
+    # residual test sees the round-off floor of the ill-conditioned system); either way, not status 0.
     res = solved(BURGERS_SHOCK.name, eps)
     true = BURGERS_SHOCK.true_error(res) if res.fun is not None else math.inf
-    assert res.status in ((5,) if eps == 0.05 else (2, 5)), (res.status, res.message, true)
+    assert res.status in (2, 5), (res.status, res.message, true)
     assert true > TOL
-    if eps == 0.05:      # the next Newton correction is of the size of the error (1.2e-5 vs 2.9e-5)
+    if res.status == 5:  # the next Newton correction is of the size of the error (1.2e-5 vs 2.9e-5)
         assert true / 10 <= res.algebraic_error <= 10 * true, (res.algebraic_error, true)
 
 

@@ -1,0 +1,526 @@
+"""Work-precision study of the incline solver, against scipy's solve_bvp (issue 4).
+
+    python scripts/work_precision.py -o output/work_precision [--quick] [--repeats 3]
+
+Sections (each writes a CSV in the output folder, prints a markdown table, and
+``report.md`` collects them; ``work_precision.png`` is the error-against-time plot):
+
+1. references: the benchmark cases (22, 25, 28 deg; a thin, a medium and a thick
+   flow each) solved by Gauss-Legendre collocation of degree 6 (order 12) on the
+   default solver's adapted mesh, then on that mesh with every interval halved,
+   twice; the successive changes of H and U are the evidence of convergence.
+2. study: scheme (Legendre, Radau) x degree 1-5 x mesh size, on meshes that
+   equidistribute the reference's defect (what the solver's own refinement does),
+   for two solution paths, Newton (CasADi rootfinder) and IPOPT, each timed warm
+   (the NLP built; tangent predictor from the solution at the neighbouring hold-up
+   on the same mesh, then the solve) and cold (a fresh solver: symbolic build +
+   the package's cold start from the dense-core guess with continuation, on the
+   graded initial mesh of N intervals, no refinement).
+3. baseline: scipy.integrate.solve_bvp on the same model (kinetic_bvp.baseline),
+   tol 1e-2 .. 1e-8, warm from the neighbouring hold-up's solution and cold from the
+   same dense-core guess, on the same cases in the same run.
+4. defaults: the adaptive solver (what a user runs) for candidate numerics,
+   error and time per case; the shipped default is chosen from this table.
+5. scaling: warm Newton and IPOPT solves on 100 .. 10,000 intervals, build time,
+   time per Newton iteration and peak memory (each size in its own process).
+6. fig1: the whole Fig. 1 sweep (three angles, >= 20 hold-ups each) from a fresh
+   process with the shipped case files, wall time including the symbolic build.
+
+Times are minima over ``--repeats`` runs after a warm-up run (cold runs: minimum
+over two).  Ratios are taken between rows of the same run; the machine is shared.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kinetic_bvp import incline as inc
+from kinetic_bvp import model as mdl
+from kinetic_bvp.collocation import MeshFunction
+from kinetic_bvp.solver import InclineSolver, Numerics
+from kinetic_bvp.solution import Solution
+
+ROOT = Path(__file__).resolve().parent.parent
+CASES = {22.0: (3.0, 10.0, 24.0), 25.0: (3.0, 10.0, 24.0), 28.0: (6.0, 10.0, 24.0)}
+NEIGHBOUR_STEP = 1.0          # warm starts come from the solution at hold-up - 1
+MATERIAL = dict(restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
+
+
+def theta_of(incl, hold):
+    return inc.theta_vector(incl, hold, **MATERIAL)
+
+
+def timed(fn, repeats):
+    """(min wall time over repeats after one warm-up run, result of the last run)."""
+    out = fn()
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+# ---------------------------------------------------------------------------
+# error measures
+# ---------------------------------------------------------------------------
+def profiles_of(fun: MeshFunction, H: float, opts, transformed=True, n=201):
+    """nu, u, T of a collocation solution on y/H in [0, 1] (n points)."""
+    t = np.linspace(0.0, 1.0, n)
+    X = inc.to_physical(fun(t), opts, transformed)
+    return {"nu": X[2], "u": X[1], "T": X[4]}
+
+
+class Reference:
+    def __init__(self, incl, hold, H, U, prof):
+        self.incl, self.hold, self.H, self.U, self.prof = incl, hold, H, U, prof
+
+    def errors(self, H, U, prof):
+        """Relative errors of H, U; max-norm errors of nu, u, T relative to each profile's maximum."""
+        out = {"err_H": abs(H - self.H) / self.H, "err_U": abs(U - self.U) / abs(self.U)}
+        for k in ("nu", "u", "T"):
+            out[f"err_{k}"] = float(np.max(np.abs(prof[k] - self.prof[k])) / np.max(np.abs(self.prof[k])))
+        out["err"] = max(out["err_H"], out["err_U"])
+        return out
+
+
+def depth_average(fun, H, solver):
+    s = Solution.from_mesh(np.zeros(len(mdl.PARAMETER_NAMES)) + 1.0, fun, H, solver, {})
+    return s.U
+
+
+def solution_U(solver, theta, fun, H):
+    return Solution.from_mesh(theta, fun, H, solver, {}).U
+
+
+# ---------------------------------------------------------------------------
+# 1. references
+# ---------------------------------------------------------------------------
+def halve(mesh):
+    return np.sort(np.concatenate([mesh, 0.5 * (mesh[1:] + mesh[:-1])]))
+
+
+def build_references(base: InclineSolver, rows):
+    ref_solver = InclineSolver(base.options, Numerics(degree=6, scheme="legendre", method="newton", ipopt_tol=1e-13))
+    refs, neighbours = {}, {}
+    for incl, holds in CASES.items():
+        warm = None
+        for hold in holds:
+            for h in (hold - NEIGHBOUR_STEP, hold):
+                sol = base.solve(theta_of(incl, h), warm=warm)
+                if not sol.converged:
+                    raise RuntimeError(f"reference start {incl}/{h} did not converge: {sol.message}")
+                warm = sol
+                if h < hold:
+                    neighbours[(incl, hold)] = sol
+            th = theta_of(incl, hold)
+            # degree 6 from 100 intervals fitted to the default solution's defect, halved twice:
+            # coarse enough that round-off (which grows like 1/h) stays below the change
+            from kinetic_bvp.collocation import equidistribute
+            err, _ = base.defect_per_interval(sol.fun, sol.H, th, sol.stats["x_scale"])
+            mesh = equidistribute(sol.fun.mesh, err, 7, 100)
+            fun, H = sol.fun, sol.H
+            hist = []
+            for level in range(3):
+                f2, H2, st = ref_solver.solve_on_mesh(th, mesh, fun, H)
+                if not st["success"]:
+                    raise RuntimeError(f"reference {incl}/{hold} on {len(mesh) - 1} intervals: {st['status']} {st['attempts']} max|g| = {np.nanmax(np.abs(st['g'])):.3g}")
+                U2 = solution_U(ref_solver, th, f2, H2)
+                hist.append((len(mesh) - 1, H2, U2))
+                fun, H = f2, H2
+                mesh = halve(mesh)
+            (n1, H1, U1), (n2, H2_, U2_), (n3, H3, U3) = hist
+            rows.append({"inclination_deg": incl, "holdup": hold, "intervals": n3, "H_over_d": H3,
+                         "U_over_sqrt_gd": U3, "dH_last": abs(H3 - H2_) / H3, "dU_last": abs(U3 - U2_) / abs(U3),
+                         "dH_prev": abs(H2_ - H1) / H3, "dU_prev": abs(U2_ - U1) / abs(U3)})
+            refs[(incl, hold)] = Reference(incl, hold, H3, U3, profiles_of(fun, H3, base.options))
+            refs[(incl, hold)].fun = fun
+            refs[(incl, hold)].sol = sol
+    return refs, neighbours
+
+
+# ---------------------------------------------------------------------------
+# 2. study
+# ---------------------------------------------------------------------------
+def study_meshes(ref_case, base, degree, Ns):
+    """Meshes of N intervals equidistributing the default solution's defect (order degree + 1)."""
+    from kinetic_bvp.collocation import equidistribute
+    sol = ref_case.sol
+    err, _ = base.defect_per_interval(sol.fun, sol.H, sol.theta, sol.stats["x_scale"])
+    return {N: equidistribute(sol.fun.mesh, err, degree + 1, N) for N in Ns}
+
+
+def warm_solve(solver, theta, theta_nb, nb_fun, nb_H, mesh, method):
+    fun0, H0 = solver.predict(nb_fun, nb_H, theta_nb, theta)
+    return solver.solve_on_mesh(theta, mesh, fun0, H0, method=method)
+
+
+def run_study(base, refs, neighbours, rows, schemes, degrees, Ns, methods, repeats, cold_cases):
+    for scheme in schemes:
+        for K in degrees:
+            solver = InclineSolver(base.options, Numerics(degree=K, scheme=scheme))
+            for (incl, hold), ref in refs.items():
+                th, th_nb = theta_of(incl, hold), theta_of(incl, hold - NEIGHBOUR_STEP)
+                nb = neighbours[(incl, hold)]
+                meshes = study_meshes(ref, base, K, Ns)
+                for N, mesh in meshes.items():
+                    # the neighbour on this mesh (not timed): what a chain has in hand
+                    fnb, Hnb, st = solver.solve_on_mesh(th_nb, mesh, nb.fun, nb.H, method="newton")
+                    if not st["success"]:
+                        fnb, Hnb, st = solver.solve_on_mesh(th_nb, mesh, nb.fun, nb.H, method="ipopt")
+                    for method in methods:
+                        row = {"section": "study", "scheme": scheme, "degree": K, "intervals": N,
+                               "method": method, "inclination_deg": incl, "holdup": hold}
+                        if not st["success"]:
+                            rows.append(dict(row, mode="warm", status=f"neighbour failed: {st['status']}"))
+                            continue
+                        rep = 1 if (method == "ipopt" and N > 200) else repeats
+                        t, (f, H, s2) = timed(lambda: warm_solve(solver, th, th_nb, fnb, Hnb, mesh, method), rep)
+                        r = dict(row, mode="warm", time_s=t, status=s2["status"], iterations=s2["iterations"])
+                        if s2["success"]:
+                            r.update(ref.errors(H, solution_U(solver, th, f, H), profiles_of(f, H, base.options)))
+                        rows.append(r)
+                        print(_line(r), flush=True)
+                    # cold: fresh solver (build) + cold start on the graded mesh of N intervals
+                    if (incl, hold) not in cold_cases:
+                        continue
+                    for method in methods:
+                        nm = Numerics(degree=K, scheme=scheme, intervals=N, max_refinements=0,
+                                      method=method, time_limit_s=60.0)
+
+                        def cold():
+                            s = InclineSolver(base.options, nm)
+                            return s, s.solve(th)
+                        t, (sv, sol) = timed(cold, 1)
+                        r = {"section": "study", "scheme": scheme, "degree": K, "intervals": N,
+                             "method": method, "inclination_deg": incl, "holdup": hold, "mode": "cold",
+                             "time_s": t, "status": sol.outcome,
+                             "final_intervals": sol.fun.N if sol.fun is not None else None}
+                        if sol.fun is not None and np.isfinite(sol.H):
+                            r.update(ref.errors(sol.H, sol.U, profiles_of(sol.fun, sol.H, base.options)))
+                        rows.append(r)
+                        print(_line(r), flush=True)
+
+
+def _line(r):
+    e = r.get("err")
+    return (f"  {r.get('section')}: {r.get('scheme', '')} K={r.get('degree', '')} N={r.get('intervals', '')} "
+            f"{r.get('method', '')} {r.get('mode', '')} {r.get('inclination_deg')}/{r.get('holdup')}: "
+            f"t={r.get('time_s', math.nan):.4f}s err={e if e is None else f'{e:.2e}'} {r.get('status')}")
+
+
+# ---------------------------------------------------------------------------
+# 3. baseline
+# ---------------------------------------------------------------------------
+def run_baseline(base, refs, neighbours, rows, tols, repeats, cold_cases):
+    from kinetic_bvp import baseline as bl
+    from kinetic_bvp import guess as gs
+    from kinetic_bvp.collocation import mesh_nodes
+    from kinetic_bvp.solver import graded_mesh
+    for (incl, hold), ref in refs.items():
+        th = theta_of(incl, hold)
+        nb = neighbours[(incl, hold)]
+        for tol in tols:
+            t, res = timed(lambda: bl.scipy_solve(th, base.options, start=nb, tol=tol), repeats)
+            r = {"section": "baseline", "method": "solve_bvp", "tol": tol, "mode": "warm",
+                 "inclination_deg": incl, "holdup": hold, "time_s": t, "status": res.status,
+                 "intervals": res.n_nodes - 1, "iterations": res.niter}
+            if res.status == 0:
+                pr = bl.profiles_on_grid(res, np.linspace(0, 1, 201))
+                r.update(ref.errors(res.H, res.U, pr))
+            rows.append(r)
+            print(_line(r), flush=True)
+            if (incl, hold) not in cold_cases:
+                continue
+            mesh = graded_mesh(100, 0.5)
+            tn = np.linspace(0.0, 1.0, 101)
+            X, H0 = gs.dense_core_guess(th, base.options, tn)
+            Xs = inc.to_solver(X, base.options, True)
+            t, res = timed(lambda: bl.scipy_solve(th, base.options, start=(tn, Xs, H0), tol=tol), 1)
+            r = {"section": "baseline", "method": "solve_bvp", "tol": tol, "mode": "cold",
+                 "inclination_deg": incl, "holdup": hold, "time_s": t, "status": res.status,
+                 "intervals": res.n_nodes - 1, "iterations": res.niter}
+            if res.status == 0:
+                pr = bl.profiles_on_grid(res, np.linspace(0, 1, 201))
+                r.update(ref.errors(res.H, res.U, pr))
+            rows.append(r)
+            print(_line(r), flush=True)
+
+
+# ---------------------------------------------------------------------------
+# 4. defaults: the adaptive solver as a user runs it
+# ---------------------------------------------------------------------------
+def run_defaults(base, refs, neighbours, rows, candidates, repeats):
+    for cand in candidates:
+        nm = Numerics(**cand)
+        for (incl, hold), ref in refs.items():
+            th = theta_of(incl, hold)
+            nb = neighbours[(incl, hold)]
+            solver = InclineSolver(base.options, nm)
+            # the neighbour solved by this solver (not timed), then the warm re-solve timed
+            snb = solver.solve(theta_of(incl, hold - NEIGHBOUR_STEP), warm=nb)
+            t, sol = timed(lambda: solver.solve(th, warm=snb, cold_fallback=False), repeats)
+            r = {"section": "defaults", **{f"num_{k}": v for k, v in cand.items()}, "mode": "warm",
+                 "inclination_deg": incl, "holdup": hold, "time_s": t, "status": sol.outcome,
+                 "intervals": sol.fun.N if sol.fun is not None else None}
+            if sol.converged:
+                r.update(ref.errors(sol.H, sol.U, profiles_of(sol.fun, sol.H, base.options)))
+            rows.append(r)
+            tc, (sv, solc) = timed(lambda: (lambda s: (s, s.solve(th)))(InclineSolver(base.options, nm)), 1)
+            rc = dict(r, mode="cold", time_s=tc, status=solc.outcome,
+                      intervals=solc.fun.N if solc.fun is not None else None)
+            for k in [k for k in rc if k.startswith("err")]:
+                rc.pop(k)
+            if solc.converged:
+                rc.update(ref.errors(solc.H, solc.U, profiles_of(solc.fun, solc.H, base.options)))
+            rows.append(rc)
+            print(f"  defaults {cand} {incl}/{hold}: warm {t:.4f}s cold {tc:.3f}s err {r.get('err')} "
+                  f"{sol.outcome}/{solc.outcome}", flush=True)
+
+
+# ---------------------------------------------------------------------------
+# 5. scaling (each size in its own process, for its peak memory)
+# ---------------------------------------------------------------------------
+SCALING_CHILD = r"""
+import json, math, resource, sys, time
+import numpy as np
+from kinetic_bvp import incline as inc
+from kinetic_bvp.solver import InclineSolver, Numerics, graded_mesh
+N, scheme, K, do_ipopt = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
+th0 = inc.theta_vector(25, 9, 0.6, 0.5, math.pi / 3)
+th = inc.theta_vector(25, 10, 0.6, 0.5, math.pi / 3)
+base = InclineSolver()
+nb = base.solve(th0)
+sv = InclineSolver(numerics=Numerics(degree=K, scheme=scheme))
+mesh = graded_mesh(N, 0.5)
+t0 = time.perf_counter(); col = sv.collocation(N); t_col = time.perf_counter() - t0
+t0 = time.perf_counter(); col.solver("newton", {"abstol": sv.numerics.ipopt_tol, "max_iter": 20})
+col.jac_g_fun(); t_rf = time.perf_counter() - t0
+f0, H0, st0 = sv.solve_on_mesh(th0, mesh, nb.fun, nb.H, method="newton")
+best, it = math.inf, None
+for _ in range(3):
+    t0 = time.perf_counter()
+    fp, Hp = sv.predict(f0, H0, th0, th)
+    f, H, st = sv.solve_on_mesh(th, mesh, fp, Hp, method="newton")
+    best = min(best, time.perf_counter() - t0); it = st["iterations"]
+out = {"intervals": N, "scheme": scheme, "degree": K, "n_unknowns": col.n_w, "build_s": t_col + t_rf,
+       "newton_s": best, "newton_iterations": it, "newton_status": st["status"]}
+if do_ipopt:
+    t0 = time.perf_counter(); col.solver("ipopt", sv._ipopt_options()); out["ipopt_build_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fp, Hp = sv.predict(f0, H0, th0, th)
+    f, H, st = sv.solve_on_mesh(th, mesh, fp, Hp, method="ipopt")
+    out.update(ipopt_s=time.perf_counter() - t0, ipopt_iterations=st["iterations"], ipopt_status=st["status"])
+out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+print("RESULT " + json.dumps(out))
+"""
+
+
+def run_scaling(rows, sizes, scheme, K, ipopt_max):
+    for N in sizes:
+        cmd = [sys.executable, "-c", SCALING_CHILD, str(N), scheme, str(K), "1" if N <= ipopt_max else "0"]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+        if not line:
+            print(p.stdout[-2000:], p.stderr[-2000:])
+            rows.append({"section": "scaling", "intervals": N, "status": "child failed"})
+            continue
+        r = {"section": "scaling", **json.loads(line[0][7:])}
+        rows.append(r)
+        print(f"  scaling N={N}: build {r['build_s']:.3f}s newton {r['newton_s']:.4f}s "
+              f"({r['newton_iterations']} it) ipopt {r.get('ipopt_s', math.nan):.3f}s peak {r['peak_rss_mb']:.0f} MB",
+              flush=True)
+
+
+# ---------------------------------------------------------------------------
+# 6. the Fig. 1 sweep from a fresh process
+# ---------------------------------------------------------------------------
+FIG1_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from kinetic_bvp import config as cfg
+from kinetic_bvp.runner import solve_incline_cases
+t_import = time.perf_counter() - t0
+cases = []
+for f in sys.argv[1:]:
+    cases += cfg.load_cases(f)
+t1 = time.perf_counter()
+sols = solve_incline_cases(cases)
+t2 = time.perf_counter()
+print("RESULT " + json.dumps({"cases": len(cases), "converged": sum(s.converged for s in sols),
+      "solve_s": t2 - t1, "import_s": t_import,
+      "per_angle": {c["name"]: 0 for c in cases}}))
+"""
+
+
+def run_fig1(rows, repeats):
+    files = [str(p) for p in sorted((ROOT / "configs").glob("fig1_*.yaml"))]
+    best = None
+    for _ in range(max(1, repeats)):
+        p = subprocess.run([sys.executable, "-c", FIG1_CHILD] + files, capture_output=True, text=True,
+                           timeout=1800)
+        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+        if not line:
+            print(p.stdout[-2000:], p.stderr[-2000:])
+            return
+        r = json.loads(line[0][7:])
+        if best is None or r["solve_s"] < best["solve_s"]:
+            best = r
+    best.pop("per_angle", None)
+    rows.append({"section": "fig1", **best})
+    print(f"  fig1 sweep: {best['cases']} cases, {best['converged']} converged, "
+          f"{best['solve_s']:.2f} s (build included; imports {best['import_s']:.2f} s)", flush=True)
+
+
+# ---------------------------------------------------------------------------
+# report
+# ---------------------------------------------------------------------------
+def write_csv(path, rows):
+    keys = []
+    for r in rows:
+        for k in r:
+            if k not in keys:
+                keys.append(k)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def plot(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
+    for ax, mode in zip(axes, ("warm", "cold")):
+        groups = {}
+        for r in rows:
+            if r.get("mode") != mode or r.get("err") is None or not r.get("time_s"):
+                continue
+            if r["section"] == "study":
+                key = f"{r['method']} {r['scheme']} K={r['degree']}"
+                x = r["intervals"]
+            elif r["section"] == "baseline":
+                key = "solve_bvp"
+                x = -math.log10(r["tol"])
+            else:
+                continue
+            groups.setdefault(key, {}).setdefault(x, []).append((r["time_s"], max(r["err"], 1e-16)))
+        for key, pts in sorted(groups.items()):
+            xs = sorted(pts)
+            # median over the benchmark cases of time and error at each mesh size / tolerance
+            t = [np.median([p[0] for p in pts[x]]) for x in xs]
+            e = [np.median([p[1] for p in pts[x]]) for x in xs]
+            style = "k-o" if key == "solve_bvp" else ("-" if key.startswith("newton") else "--")
+            ax.loglog(t, e, style, label=key, lw=2.5 if key == "solve_bvp" else 1.2, ms=3)
+        ax.axhline(1e-6, color="grey", lw=0.8, ls=":")
+        ax.set_xlabel(f"{mode} run time per case (s), median over cases")
+        ax.set_title(f"{mode}: max(rel. error of H, of U) vs time")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("relative error (median over cases)")
+    axes[1].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def md_table(rows, cols):
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c)
+            cells.append(f"{v:.3g}" if isinstance(v, float) else ("" if v is None else str(v)))
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-o", "--output", default="output/work_precision")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="a small grid (for a smoke run)")
+    ap.add_argument("--sections", default="references,study,baseline,defaults,scaling,fig1")
+    args = ap.parse_args(argv)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    sections = args.sections.split(",")
+    base = InclineSolver()
+    t_all = time.perf_counter()
+    ref_rows, rows = [], []
+    print("1. references", flush=True)
+    refs, neighbours = build_references(base, ref_rows)
+    write_csv(out / "references.csv", ref_rows)
+    print(md_table(ref_rows, ["inclination_deg", "holdup", "intervals", "H_over_d", "U_over_sqrt_gd",
+                              "dH_prev", "dU_prev", "dH_last", "dU_last"]), flush=True)
+    if args.quick:
+        degrees, Ns, cold_cases = [3], [25, 100], {(25.0, 10.0)}
+        tols = [1e-3, 1e-6]
+    else:
+        degrees, Ns, cold_cases = [1, 2, 3, 4, 5], [12, 25, 50, 100, 200, 400, 800], {(22.0, 10.0), (25.0, 10.0),
+                                                                                     (28.0, 10.0)}
+        tols = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+    if "study" in sections:
+        print("2. study", flush=True)
+        run_study(base, refs, neighbours, rows, ["legendre", "radau"], degrees, Ns, ["newton", "ipopt"],
+                  args.repeats, cold_cases)
+        write_csv(out / "study.csv", rows)
+    if "baseline" in sections:
+        print("3. baseline (scipy solve_bvp)", flush=True)
+        run_baseline(base, refs, neighbours, rows, tols, args.repeats, cold_cases)
+        write_csv(out / "study.csv", rows)
+    if "defaults" in sections:
+        print("4. defaults", flush=True)
+        cands = [dict(degree=3, scheme="radau", defect_tol=1e-6),
+                 dict(degree=4, scheme="legendre", defect_tol=1e-4, intervals=50),
+                 dict(degree=4, scheme="legendre", defect_tol=1e-3, intervals=50),
+                 dict(degree=5, scheme="legendre", defect_tol=1e-3, intervals=40),
+                 dict(degree=3, scheme="legendre", defect_tol=1e-4, intervals=50)]
+        if args.quick:
+            cands = cands[:2]
+        run_defaults(base, refs, neighbours, rows, cands, args.repeats)
+        write_csv(out / "study.csv", rows)
+    if "scaling" in sections:
+        print("5. scaling", flush=True)
+        sizes = [100, 1000] if args.quick else [100, 300, 1000, 3000, 10000]
+        run_scaling(rows, sizes, base.numerics.scheme, base.numerics.degree, ipopt_max=10000)
+        write_csv(out / "study.csv", rows)
+    if "fig1" in sections:
+        print("6. fig1 sweep", flush=True)
+        run_fig1(rows, 1 if args.quick else 2)
+        write_csv(out / "study.csv", rows)
+    plot(rows, out / "work_precision.png")
+    with open(out / "report.md", "w") as fh:
+        fh.write("# Work-precision report\n\n## References\n\n")
+        fh.write(md_table(ref_rows, ["inclination_deg", "holdup", "intervals", "H_over_d", "U_over_sqrt_gd",
+                                     "dH_prev", "dU_prev", "dH_last", "dU_last"]) + "\n\n")
+        for sec, cols in (("study", ["scheme", "degree", "intervals", "method", "mode", "inclination_deg",
+                                     "holdup", "time_s", "err_H", "err_U", "err_nu", "err_u", "err_T", "status"]),
+                          ("baseline", ["tol", "mode", "inclination_deg", "holdup", "time_s", "intervals",
+                                        "err_H", "err_U", "err_nu", "err_u", "err_T", "status"]),
+                          ("defaults", None), ("scaling", None), ("fig1", None)):
+            sel = [r for r in rows if r.get("section") == sec]
+            if not sel:
+                continue
+            if cols is None:
+                cols = []
+                for r in sel:
+                    cols += [k for k in r if k not in cols and k != "section"]
+            fh.write(f"## {sec}\n\n" + md_table(sel, cols) + "\n\n")
+    print(f"wrote {out}/study.csv, references.csv, work_precision.png, report.md "
+          f"({time.perf_counter() - t_all:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
