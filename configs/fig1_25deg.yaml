@@ -4,7 +4,7 @@ name: fig1_25deg
 description: Paper's Fig. 1 and Fig. 2 case, e = 0.60, c = 0.50, psi = pi/3
 inclination_deg: 25
 # hold-up (volume of grains per unit base area) in particle diameters; each is its own case
-holdup: [2, 3, 4, 5, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24]
+holdup: [2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24]
 restitution: 0.60        # effective e (eq. 14); e = 0.92, beta0 = 0.25 for the glass beads
 chain_constant: 0.50     # c of eq. (17)
 bumpiness: pi/3          # psi, radians

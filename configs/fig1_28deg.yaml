@@ -4,9 +4,11 @@ name: fig1_28deg
 description: Paper's Fig. 1 and Fig. 2 case, e = 0.60, c = 0.50, psi = pi/3
 inclination_deg: 28
 # hold-up (volume of grains per unit base area) in particle diameters; each is its own case
-# At 28 deg the branch of steady solutions ends (a fold) between hold-ups 4 and 5: continuation
-# from 5 stalls and shooting from the free surface finds no root at 2, 3 or 4 (docs/numerics.md).
-holdup: [5, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24]
+# At 28 deg the model has two steady solutions at each of these hold-ups; continuation along
+# hold-up on either stalls between 4.8 and 4 (consistent with a fold where they meet). Fig. 1
+# follows the one reached from the dense 22-deg flow by continuation in inclination at hold-up 10
+# (the chain's start); docs/model.md gives both.
+holdup: [5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24]
 restitution: 0.60        # effective e (eq. 14); e = 0.92, beta0 = 0.25 for the glass beads
 chain_constant: 0.50     # c of eq. (17)
 bumpiness: pi/3          # psi, radians

@@ -125,7 +125,9 @@ def _check_block(block_name, block, ranges, choices, valid_names, integers=()):
             raise CaseError(f"unknown key '{block_name}.{k}'" + _suggest(k, valid_names))
         if k in ranges:
             lo, hi = ranges[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise CaseError(f"{block_name}.{k} = {v!r} is not a number: allowed [{lo:g}, {hi:g}]")
+            if not (lo <= v <= hi):
                 raise CaseError(f"{block_name}.{k} = {v!r} is out of range: allowed [{lo:g}, {hi:g}]")
         if k in integers and (isinstance(v, bool) or not isinstance(v, int)):
             raise CaseError(f"{block_name}.{k} = {v!r} must be a whole number")
@@ -134,12 +136,32 @@ def _check_block(block_name, block, ranges, choices, valid_names, integers=()):
     return dict(block)
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML's safe loader that also reads 1e-3 and 5E+2 as numbers (YAML 1.2; PyYAML's
+    1.1 resolver wants a dot and a signed exponent, 1.0e-3, and reads 1e-3 as a string)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                |\.[0-9_]+(?:[eE][-+][0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)
+                |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def yaml_load(text: str):
+    """Parse YAML text with :class:`_Loader`."""
+    return yaml.load(text, Loader=_Loader)
+
+
 def load_yaml(path) -> dict:
     path = Path(path)
     if not path.exists():
         raise CaseError(f"case file {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml_load(path.read_text())
     except yaml.YAMLError as err:
         raise CaseError(f"{path}: not valid YAML: {err}") from None
     if not isinstance(data, dict):
@@ -151,7 +173,7 @@ def load_yaml(path) -> dict:
 def _coerce(value: str):
     """Value of a --set override: parsed as YAML (numbers, lists, booleans), else the string."""
     try:
-        return yaml.safe_load(value)
+        return yaml_load(value)
     except yaml.YAMLError:
         return value
 

@@ -32,7 +32,7 @@ def solver_for(case: dict, cache: dict | None = None) -> InclineSolver:
 
 
 def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=None,
-                        start_holdup: float = 5.0) -> list[Solution]:
+                        start_holdup: float = 10.0) -> list[Solution]:
     """Solve incline cases by continuation along hold-up.
 
     Cases with the same inclination, material, model and numerics form a chain: the
@@ -41,6 +41,10 @@ def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=N
     converged neighbour.  A case whose continuation fails is reported as such (the
     branch of steady solutions ends there) and the chain goes on from the last
     converged case.
+
+    The start at hold-up 10 fixes which solution is followed where the model has two
+    (at 28 deg, hold-ups above about 4.8; docs/model.md): the cold start reaches it by
+    continuation in inclination from the dense flow at 22 deg at the same hold-up.
     """
     cache = {} if cache is None else cache
     out: list[Solution | None] = [None] * len(cases)
@@ -48,17 +52,28 @@ def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=N
     for i, c in enumerate(cases):
         key = json.dumps([{k: v for k, v in c.items() if k not in ("holdup", "id")}], sort_keys=True)
         groups.setdefault(key, []).append(i)
-    for idx in groups.values():
+    def family(i):
+        # chains of one material, model and numerics, at different inclinations
+        th = list(cfg.theta_of(cases[i]))
+        return json.dumps([th[2:], cases[i]["model"], cases[i]["numerics"]], sort_keys=True)
+
+    chains = sorted(groups.values(), key=lambda idx: (family(idx[0]), cfg.theta_of(cases[idx[0]])[0]))
+    chain_start: dict[str, Solution] = {}
+    for idx in chains:
         idx = sorted(idx, key=lambda i: cases[i]["holdup"])
         k0 = min(range(len(idx)), key=lambda k: abs(math.log(cases[idx[k]]["holdup"] / start_holdup)))
         first = None
+        fam = family(idx[0])
         for direction in (idx[k0:], idx[:k0][::-1]):
             warm = first
             for i in direction:
                 case = cases[i]
                 sv = solver_for(case, cache)
+                # a chain's first case continues from the start of the chain at the next lower
+                # inclination of the same material (the same path as a cold start, shorter)
+                start = warm if warm is not None else chain_start.get(fam) if first is None else None
                 try:
-                    sol = sv.solve(cfg.theta_of(case), warm=warm, cold_fallback=warm is None)
+                    sol = sv.solve(cfg.theta_of(case), warm=start, cold_fallback=warm is None)
                 except Exception as err:  # one case's crash must not lose the others
                     sol = Solution.failure(cfg.theta_of(case), sv, "solver_error",
                                            f"{type(err).__name__}: {err}", math.nan)
@@ -66,6 +81,7 @@ def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=N
                     warm = sol
                     if first is None:
                         first = sol
+                        chain_start[fam] = sol
                 out[i] = sol
                 if progress:
                     progress(case, sol)

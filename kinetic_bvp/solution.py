@@ -179,14 +179,18 @@ class Solution:
         c.reintegration = self.reintegration_mismatch()
         return c
 
-    def reintegration_mismatch(self, substeps: int = 8) -> float:
+    def reintegration_mismatch(self, substeps: int | None = None) -> float:
         """Independent check: RK4 from each mesh node to the next, compared with the next node value.
 
         Relative to the state scale; substeps per interval of classical Runge-Kutta
-        (order 4, independent of the collocation scheme).
+        (order 4, independent of the collocation scheme), by default enough for 4,000
+        steps over the depth (at least 8 per interval), so that on a coarse high-degree
+        mesh the check measures the collocation solution and not RK4's own error.
         """
         f = self.solver.rhs_numpy(self.theta)
         mesh = self.fun.mesh
+        if substeps is None:
+            substeps = max(8, int(math.ceil(4000 / self.fun.N)))
         K1 = self.fun.K + 1
         X0 = self.fun.Z[:, ::K1]                                 # interval starts
         X1 = np.hstack([self.fun.Z[:, K1::K1], self.fun.x_end[:, None]])

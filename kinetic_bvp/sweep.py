@@ -132,7 +132,7 @@ def load_spec(spec_or_path) -> tuple[dict, dict]:
         if not p.exists():
             raise cfg.CaseError(f"sweep file {p} does not exist")
         try:
-            spec = yaml.safe_load(p.read_text())
+            spec = cfg.yaml_load(p.read_text())
         except yaml.YAMLError as err:
             raise cfg.CaseError(f"{p}: not valid YAML: {err}") from None
         base_dir = p.parent

@@ -91,3 +91,11 @@ def test_bumpiness_accepts_pi_expressions():
 def test_heap_case_refuses_bvp_blocks():
     with pytest.raises(cfg.CaseError, match="not used by a heap case"):
         cfg.resolve({"scene": "heap", "inclination_deg": 25, "width_over_d": 50, "numerics": {}})
+
+
+def test_exponent_without_dot_is_a_number():
+    # PyYAML's YAML 1.1 resolver reads 1e-3 as a string; --set numerics.defect_tol=1e-3 must work
+    case = cfg.load_cases(CONFIGS / "fig1_25deg.yaml", ["numerics.defect_tol=1e-3", "holdup=4"])[0]
+    assert case["numerics"]["defect_tol"] == 1e-3
+    with pytest.raises(cfg.CaseError, match="is not a number"):
+        cfg.load_cases(CONFIGS / "fig1_25deg.yaml", ["numerics.defect_tol=abc"])

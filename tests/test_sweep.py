@@ -48,7 +48,8 @@ def test_base_list_file_and_errors(tmp_path):
     spec = tmp_path / "s.yaml"
     spec.write_text(f"base: {ROOT / 'configs' / 'fig1_22deg.yaml'}\nvary:\n  restitution: [0.6]\n")
     cases = sweep.expand(spec)
-    assert len(cases) == 14 and cases[0].inputs == {"restitution": 0.6, "holdup": 2.0}
+    n_holdups = len(cfg.load_yaml(ROOT / "configs" / "fig1_22deg.yaml")["holdup"])
+    assert len(cases) == n_holdups and cases[0].inputs == {"restitution": 0.6, "holdup": 2.0}
     assert cases[0].hash == sweep.case_hash(cfg.load_cases(ROOT / "configs" / "fig1_22deg.yaml")[0])
     with pytest.raises(cfg.CaseError, match="equal length"):
         sweep.expand({"base": BASE, "mode": "zip", "vary": {"holdup": [2, 3], "inclination_deg": [22]}})
