@@ -17,8 +17,8 @@ model:
   chain_width: 0.02
   eta_dense: leading
   base_dense: leading
-numerics:
-  intervals: 100
+numerics:                # chosen by the work-precision study (docs/benchmarks.md)
+  intervals: 50
   degree: 3
-  scheme: radau
-  defect_tol: 1.0e-6
+  scheme: legendre
+  defect_tol: 1.0e-3

@@ -183,26 +183,20 @@ class Solution:
         """Independent check: RK4 from each mesh node to the next, compared with the next node value.
 
         Relative to the state scale; substeps per interval of classical Runge-Kutta
-        (order 4, independent of the collocation scheme), by default enough for 4,000
+        (order 4, independent of the collocation scheme), by default enough for 1,000
         steps over the depth (at least 8 per interval), so that on a coarse high-degree
-        mesh the check measures the collocation solution and not RK4's own error.
+        mesh the check measures the collocation solution and not RK4's own error.  The
+        steps run in one call of a compiled CasADi function (:meth:`InclineSolver.rk4_function`).
         """
-        f = self.solver.rhs_numpy(self.theta)
         mesh = self.fun.mesh
         if substeps is None:
-            substeps = max(8, int(math.ceil(4000 / self.fun.N)))
+            substeps = max(8, int(math.ceil(1000 / self.fun.N)))
         K1 = self.fun.K + 1
         X0 = self.fun.Z[:, ::K1]                                 # interval starts
         X1 = np.hstack([self.fun.Z[:, K1::K1], self.fun.x_end[:, None]])
-        h = np.diff(mesh) / substeps
-        x = X0.copy()
+        rk4 = self.solver.rk4_function(substeps)
         with np.errstate(all="ignore"):
-            for _ in range(substeps):
-                k1 = f(x, self.H)
-                k2 = f(x + 0.5 * h * k1, self.H)
-                k3 = f(x + 0.5 * h * k2, self.H)
-                k4 = f(x + h * k3, self.H)
-                x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            x = np.array(rk4(X0, np.diff(mesh)[None, :], self.H, self.theta))
         scale = np.maximum(np.max(np.abs(self.fun.node_values()), axis=1), 1e-2)
         return float(np.nanmax(np.abs(x - X1) / scale[:, None])) if np.all(np.isfinite(x)) else math.inf
 

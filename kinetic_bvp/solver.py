@@ -32,6 +32,7 @@ import math
 import time
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from . import guess as gs
@@ -45,12 +46,15 @@ from .solution import Solution
 class Numerics:
     """Numerical settings of a solve (the ``numerics`` block of a case file)."""
 
-    intervals: int = 100
+    # defaults chosen by the work-precision study (docs/benchmarks.md): Gauss-Legendre of
+    # degree 3 (order 6) from 50 intervals, refined until the defect is below 1e-3, gives H and U
+    # within 2e-7 of the converged values on the Fig. 1 cases at a fraction of the former cost
+    intervals: int = 50
     degree: int = 3
-    scheme: str = "radau"
+    scheme: str = "legendre"
     grading: float = 0.5
     transformed: bool = True
-    defect_tol: float = 1e-6
+    defect_tol: float = 1e-3
     max_refinements: int = 8
     max_intervals: int = 4000
     ipopt_tol: float = 1e-10
@@ -79,6 +83,7 @@ class InclineSolver:
         self.bvp = inc.make_bvp(self.options, self.numerics.transformed)
         self._collocations: dict[int, Collocation] = {}
         self._deadline = None            # wall-clock limit of the current solve (numerics.time_limit_s)
+        self._rk4: dict = {}
         self.build_time = 0.0
 
     # ------------------------------------------------------------------
@@ -105,17 +110,44 @@ class InclineSolver:
                 "ipopt.hessian_approximation": "exact"}
 
     def rhs_numpy(self, theta):
-        """t-derivative of the solver states on numpy arrays (for defects and checks)."""
-        transformed = self.numerics.transformed
+        """t-derivative of the solver states on numpy arrays nx x M (for defects and checks).
+
+        Evaluated by the BVP's compiled right-hand side (one CasADi call for all M
+        points: the same formulas as the numpy path of ``model.rhs_y``, which
+        ``tests/test_backend.py`` checks agree, at a fraction of numpy's per-call overhead).
+        """
+        theta = np.asarray(theta, float)
+        rhs = self.bvp.rhs
 
         def f(X, H):
-            Xp = inc.to_physical(X, self.options, transformed)
-            dx, _ = mdl.rhs_y(Xp, theta, self.options)
-            dx = inc.solver_derivative(Xp, dx, self.options, transformed)
-            return H * np.array([np.broadcast_to(np.asarray(v, float), Xp[0].shape) for v in dx])
+            X = np.asarray(X, float)
+            if X.shape[1] == 0:
+                return X.copy()
+            return np.array(rhs(X, float(H), theta))
         return f
 
     # ------------------------------------------------------------------
+    def rk4_function(self, substeps: int):
+        """CasADi function (x0: nx x N, h: 1 x N, H, theta) -> x after ``substeps`` classical RK4
+        steps of length h/substeps on each interval (cached per number of substeps)."""
+        if substeps not in self._rk4:
+            rhs = self.bvp.rhs
+            x0 = ca.SX.sym("x0", self.bvp.n_x)
+            h = ca.SX.sym("h")
+            H = ca.SX.sym("H")
+            th = ca.SX.sym("theta", self.bvp.n_theta)
+            dt = h / substeps
+            x = x0
+            for _ in range(substeps):
+                k1 = rhs(x, H, th)
+                k2 = rhs(x + 0.5 * dt * k1, H, th)
+                k3 = rhs(x + 0.5 * dt * k2, H, th)
+                k4 = rhs(x + dt * k3, H, th)
+                x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            step = ca.Function("rk4_interval", [x0, h, H, th], [x])
+            self._rk4[substeps] = step
+        return self._rk4[substeps]
+
     def _method(self, preferred: str) -> str:
         """The solve method: ``numerics.method`` if it forces one ("newton" or "ipopt"), else ``preferred``."""
         return preferred if self.numerics.method == "auto" else self.numerics.method
@@ -483,12 +515,12 @@ class InclineSolver:
         st["continuation_steps"] = len(cont_path)
         st["continuation_path"] = cont_path
         sol = Solution.from_mesh(theta, fun, H, self, st)
-        sol.wall_time_s = time.perf_counter() - t_start
         sol.finalize()
         if not sol.converged and st.get("time_limit"):
             sol.outcome = "time_limit"
             sol.message = self._time_limit_message(f"mesh refinement stopped on {fun.N} intervals; "
                                                    + sol.message)
+        sol.wall_time_s = time.perf_counter() - t_start      # verification included
         return sol
 
     def _time_limit_message(self, where: str) -> str:

@@ -7,17 +7,17 @@ import pytest
 from kinetic_bvp import baseline as bl
 from kinetic_bvp.incline import theta_vector
 from kinetic_bvp.model import ModelOptions
-from kinetic_bvp.solver import InclineSolver
+from kinetic_bvp.solver import InclineSolver, Numerics
 
-# solve_bvp at tol 1e-6 from a coarse start and the collocation solution (defect 1e-6,
-# Radau 3) agree to a few 1e-9 in H and 1e-8 in U on these cases (transformed states;
+# solve_bvp at tol 1e-6 from a coarse start and the collocation solution (tight settings:
+# defect 1e-6, Radau 3, error ~1e-10; the shipped defaults aim at 1e-6) agree to a few 1e-9 in H and 1e-8 in U on these cases (transformed states;
 # physical states give a few 1e-7 in U); 1e-6 leaves room across platforms.
 REL = 1e-6
 
 
 @pytest.fixture(scope="module")
 def colloc():
-    solver = InclineSolver()
+    solver = InclineSolver(numerics=Numerics(degree=3, scheme="radau", intervals=100, defect_tol=1e-6))
     sols = {}
     for key in [(22, 3), (25, 3)]:
         sols[key] = solver.solve(theta_vector(key[0], key[1], 0.6, 0.5, math.pi / 3))

@@ -38,7 +38,7 @@ def test_residuals_below_tolerance(thin25):
     c = thin25.checks
     assert c.nlp_residual < 1e-8          # IPOPT/Newton tolerance 1e-10 on scaled equations
     assert c.boundary_residual < 1e-8
-    assert c.defect < 1e-5                # defect_tol 1e-6 met after refinement (10x slack)
+    assert c.defect < 10 * thin25.solver.numerics.defect_tol   # met after refinement (10x slack)
 
 
 def test_global_balances(thin25):

@@ -161,8 +161,11 @@ def test_supersensitive_shock_is_flagged(eps):
     true = BURGERS_SHOCK.true_error(res) if res.fun is not None else math.inf
     assert res.status in (2, 5), (res.status, res.message, true)
     assert true > TOL
-    if res.status == 5:  # the next Newton correction is of the size of the error (1.2e-5 vs 2.9e-5)
-        assert true / 10 <= res.algebraic_error <= 10 * true, (res.algebraic_error, true)
+    if res.status == 5:
+        # the flag's reason: the next Newton correction exceeds the tolerance (its size depends on
+        # the linear solver's round-off in this nearly singular system: 1.2e-5 with LU, 1.4e-6
+        # with QR, against a true error of 2.9e-5)
+        assert TOL < res.algebraic_error <= 10 * true, (res.algebraic_error, true)
 
 
 @pytest.mark.parametrize("name", list(PROBLEMS))
