@@ -51,6 +51,7 @@ from kinetic_bvp.solution import Solution
 
 ROOT = Path(__file__).resolve().parent.parent
 CASES = {22.0: (3.0, 10.0, 24.0), 25.0: (3.0, 10.0, 24.0), 28.0: (6.0, 10.0, 24.0)}
+COLD_SIZES = (25, 100, 400)  # mesh sizes of the cold runs in the study
 NEIGHBOUR_STEP = 1.0          # warm starts come from the solution at hold-up - 1
 MATERIAL = dict(restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
 
@@ -113,15 +114,21 @@ def build_references(base: InclineSolver, rows):
     ref_solver = InclineSolver(base.options, Numerics(degree=6, scheme="legendre", method="newton", ipopt_tol=1e-13))
     refs, neighbours = {}, {}
     for incl, holds in CASES.items():
-        warm = None
+        # as runner.solve_incline_cases does: the chain starts cold at hold-up 10 and goes both
+        # ways, so that at 28 deg the references are the solution Fig. 1 follows (docs/model.md)
+        need = sorted({h for hold in holds for h in (hold - NEIGHBOUR_STEP, hold)} | {10.0})
+        start = base.solve(theta_of(incl, 10.0))
+        solved = {10.0: start}
+        for seq in ([h for h in need if h > 10.0], [h for h in need if h < 10.0][::-1]):
+            warm = start
+            for h in seq:
+                warm = solved[h] = base.solve(theta_of(incl, h), warm=warm, cold_fallback=False)
+        for h, s in solved.items():
+            if not s.converged:
+                raise RuntimeError(f"reference start {incl}/{h} did not converge: {s.message}")
         for hold in holds:
-            for h in (hold - NEIGHBOUR_STEP, hold):
-                sol = base.solve(theta_of(incl, h), warm=warm)
-                if not sol.converged:
-                    raise RuntimeError(f"reference start {incl}/{h} did not converge: {sol.message}")
-                warm = sol
-                if h < hold:
-                    neighbours[(incl, hold)] = sol
+            neighbours[(incl, hold)] = solved[hold - NEIGHBOUR_STEP]
+            sol = solved[hold]
             th = theta_of(incl, hold)
             # degree 6 from 100 intervals fitted to the default solution's defect, halved twice:
             # coarse enough that round-off (which grows like 1/h) stays below the change
@@ -164,11 +171,14 @@ def warm_solve(solver, theta, theta_nb, nb_fun, nb_H, mesh, method):
     return solver.solve_on_mesh(theta, mesh, fun0, H0, method=method)
 
 
-def run_study(base, refs, neighbours, rows, schemes, degrees, Ns, methods, repeats, cold_cases):
+def run_study(base, refs, neighbours, rows, schemes, degrees, Ns, methods, repeats, cold_cases,
+              study_cases):
     for scheme in schemes:
         for K in degrees:
             solver = InclineSolver(base.options, Numerics(degree=K, scheme=scheme))
             for (incl, hold), ref in refs.items():
+                if (incl, hold) not in study_cases:
+                    continue
                 th, th_nb = theta_of(incl, hold), theta_of(incl, hold - NEIGHBOUR_STEP)
                 nb = neighbours[(incl, hold)]
                 meshes = study_meshes(ref, base, K, Ns)
@@ -183,7 +193,7 @@ def run_study(base, refs, neighbours, rows, schemes, degrees, Ns, methods, repea
                         if not st["success"]:
                             rows.append(dict(row, mode="warm", status=f"neighbour failed: {st['status']}"))
                             continue
-                        rep = 1 if (method == "ipopt" and N > 200) else repeats
+                        rep = 1 if (method == "ipopt" and N > 100) else repeats
                         t, (f, H, s2) = timed(lambda: warm_solve(solver, th, th_nb, fnb, Hnb, mesh, method), rep)
                         r = dict(row, mode="warm", time_s=t, status=s2["status"], iterations=s2["iterations"])
                         if s2["success"]:
@@ -191,11 +201,13 @@ def run_study(base, refs, neighbours, rows, schemes, degrees, Ns, methods, repea
                         rows.append(r)
                         print(_line(r), flush=True)
                     # cold: fresh solver (build) + cold start on the graded mesh of N intervals
-                    if (incl, hold) not in cold_cases:
+                    if (incl, hold) not in cold_cases or N not in COLD_SIZES:
                         continue
                     for method in methods:
+                        if method == "ipopt" and N > 100:
+                            continue      # IPOPT along a whole continuation path: minutes per point
                         nm = Numerics(degree=K, scheme=scheme, intervals=N, max_refinements=0,
-                                      method=method, time_limit_s=60.0)
+                                      method=method, time_limit_s=30.0)
 
                         def cold():
                             s = InclineSolver(base.options, nm)
@@ -451,19 +463,27 @@ def main(argv=None):
     ap.add_argument("-o", "--output", default="output/work_precision")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="a small grid (for a smoke run)")
-    ap.add_argument("--sections", default="references,study,baseline,defaults,scaling,fig1")
+    ap.add_argument("--sections", default="study,baseline,defaults,scaling,fig1",
+                    help="comma-separated; the references are always computed")
+    ap.add_argument("--report-only", action="store_true", help="rebuild report.md and the plot from the CSVs")
     args = ap.parse_args(argv)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     sections = args.sections.split(",")
+    if args.report_only:
+        report(out)
+        return
     base = InclineSolver()
     t_all = time.perf_counter()
-    ref_rows, rows = [], []
+    ref_rows = []
     print("1. references", flush=True)
     refs, neighbours = build_references(base, ref_rows)
     write_csv(out / "references.csv", ref_rows)
     print(md_table(ref_rows, ["inclination_deg", "holdup", "intervals", "H_over_d", "U_over_sqrt_gd",
                               "dH_prev", "dU_prev", "dH_last", "dU_last"]), flush=True)
+    # the full (scheme x degree x N x method) grid on the medium flow of each angle; the
+    # baseline and the default numerics on all nine cases
+    study_cases = {(22.0, 10.0), (25.0, 10.0), (28.0, 10.0)}
     if args.quick:
         degrees, Ns, cold_cases = [3], [25, 100], {(25.0, 10.0)}
         tols = [1e-3, 1e-6]
@@ -471,55 +491,130 @@ def main(argv=None):
         degrees, Ns, cold_cases = [1, 2, 3, 4, 5], [12, 25, 50, 100, 200, 400, 800], {(22.0, 10.0), (25.0, 10.0),
                                                                                      (28.0, 10.0)}
         tols = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
-    if "study" in sections:
-        print("2. study", flush=True)
-        run_study(base, refs, neighbours, rows, ["legendre", "radau"], degrees, Ns, ["newton", "ipopt"],
-                  args.repeats, cold_cases)
-        write_csv(out / "study.csv", rows)
-    if "baseline" in sections:
-        print("3. baseline (scipy solve_bvp)", flush=True)
-        run_baseline(base, refs, neighbours, rows, tols, args.repeats, cold_cases)
-        write_csv(out / "study.csv", rows)
-    if "defaults" in sections:
-        print("4. defaults", flush=True)
-        cands = [dict(degree=3, scheme="radau", defect_tol=1e-6),
-                 dict(degree=4, scheme="legendre", defect_tol=1e-4, intervals=50),
-                 dict(degree=4, scheme="legendre", defect_tol=1e-3, intervals=50),
-                 dict(degree=5, scheme="legendre", defect_tol=1e-3, intervals=40),
-                 dict(degree=3, scheme="legendre", defect_tol=1e-4, intervals=50)]
-        if args.quick:
-            cands = cands[:2]
-        run_defaults(base, refs, neighbours, rows, cands, args.repeats)
-        write_csv(out / "study.csv", rows)
-    if "scaling" in sections:
-        print("5. scaling", flush=True)
-        sizes = [100, 1000] if args.quick else [100, 300, 1000, 3000, 10000]
-        run_scaling(rows, sizes, base.numerics.scheme, base.numerics.degree, ipopt_max=10000)
-        write_csv(out / "study.csv", rows)
-    if "fig1" in sections:
-        print("6. fig1 sweep", flush=True)
-        run_fig1(rows, 1 if args.quick else 2)
-        write_csv(out / "study.csv", rows)
+    for sec, title in (("study", "2. study"), ("baseline", "3. baseline (scipy solve_bvp)"),
+                       ("defaults", "4. defaults"), ("scaling", "5. scaling"), ("fig1", "6. fig1 sweep")):
+        if sec not in sections:
+            continue
+        print(title, flush=True)
+        rows = []
+        if sec == "study":
+            run_study(base, refs, neighbours, rows, ["legendre", "radau"], degrees, Ns, ["newton", "ipopt"],
+                      args.repeats, cold_cases, study_cases)
+        elif sec == "baseline":
+            run_baseline(base, refs, neighbours, rows, tols, args.repeats, cold_cases)
+        elif sec == "defaults":
+            cands = [dict(degree=3, scheme="legendre", defect_tol=1e-3, intervals=50),     # shipped
+                     dict(degree=3, scheme="radau", defect_tol=1e-6, intervals=100),      # former default
+                     dict(degree=3, scheme="radau", defect_tol=1e-3, intervals=50),
+                     dict(degree=2, scheme="legendre", defect_tol=1e-3, intervals=50),
+                     dict(degree=4, scheme="legendre", defect_tol=1e-3, intervals=50),
+                     dict(degree=4, scheme="legendre", defect_tol=1e-2, intervals=50),
+                     dict(degree=3, scheme="legendre", defect_tol=1e-4, intervals=50)]
+            run_defaults(base, refs, neighbours, rows, cands[:2] if args.quick else cands, args.repeats)
+        elif sec == "scaling":
+            sizes = [100, 1000] if args.quick else [100, 300, 1000, 3000, 10000]
+            run_scaling(rows, sizes, base.numerics.scheme, base.numerics.degree, ipopt_max=10000)
+        elif sec == "fig1":
+            run_fig1(rows, 1 if args.quick else 2)
+        write_csv(out / f"{sec}.csv", rows)
+    report(out)
+    print(f"wrote {out}/*.csv, work_precision.png, report.md ({time.perf_counter() - t_all:.0f} s)")
+
+
+def read_csv(path):
+    if not path.exists():
+        return []
+    out = []
+    with open(path) as fh:
+        for r in csv.DictReader(fh):
+            row = {}
+            for k, v in r.items():
+                if v in ("", None):
+                    row[k] = None
+                    continue
+                try:
+                    f = float(v)
+                    row[k] = int(f) if k in ("degree", "intervals", "iterations") and f.is_integer() else f
+                except ValueError:
+                    row[k] = v
+            out.append(row)
+    return out
+
+
+def best_at(rows, tol=1e-6):
+    """Per (case, label): the fastest run whose H and U errors are both <= tol."""
+    best = {}
+    for r in rows:
+        if r.get("err") is None or r["err"] > tol or r.get("time_s") is None:
+            continue
+        if r["section"] == "study":
+            label = f"{r['method']} {r['mode']}"
+        elif r["section"] == "baseline":
+            label = f"solve_bvp {r['mode']}"
+        elif (r["section"] == "defaults" and r.get("num_scheme") == "legendre" and r.get("num_degree") == 3
+              and r.get("num_defect_tol") == 1e-3):
+            label = f"shipped {r['mode']}"
+        else:
+            continue
+        key = ((r["inclination_deg"], r["holdup"]), label)
+        if key not in best or r["time_s"] < best[key]["time_s"]:
+            best[key] = r
+    return best
+
+
+def report(out: Path):
+    """report.md and work_precision.png from the CSVs in ``out`` (also: --report-only)."""
+    ref_rows = read_csv(out / "references.csv")
+    rows = []
+    for sec in ("study", "baseline", "defaults", "scaling", "fig1"):
+        rows += read_csv(out / f"{sec}.csv")
     plot(rows, out / "work_precision.png")
-    with open(out / "report.md", "w") as fh:
-        fh.write("# Work-precision report\n\n## References\n\n")
-        fh.write(md_table(ref_rows, ["inclination_deg", "holdup", "intervals", "H_over_d", "U_over_sqrt_gd",
-                                     "dH_prev", "dU_prev", "dH_last", "dU_last"]) + "\n\n")
-        for sec, cols in (("study", ["scheme", "degree", "intervals", "method", "mode", "inclination_deg",
-                                     "holdup", "time_s", "err_H", "err_U", "err_nu", "err_u", "err_T", "status"]),
-                          ("baseline", ["tol", "mode", "inclination_deg", "holdup", "time_s", "intervals",
-                                        "err_H", "err_U", "err_nu", "err_u", "err_T", "status"]),
-                          ("defaults", None), ("scaling", None), ("fig1", None)):
-            sel = [r for r in rows if r.get("section") == sec]
-            if not sel:
-                continue
-            if cols is None:
-                cols = []
-                for r in sel:
-                    cols += [k for k in r if k not in cols and k != "section"]
-            fh.write(f"## {sec}\n\n" + md_table(sel, cols) + "\n\n")
-    print(f"wrote {out}/study.csv, references.csv, work_precision.png, report.md "
-          f"({time.perf_counter() - t_all:.0f} s)")
+    lines = ["# Work-precision report", "", "## References (degree-6 Gauss-Legendre, successive halvings)", "",
+             md_table(ref_rows, ["inclination_deg", "holdup", "intervals", "H_over_d", "U_over_sqrt_gd",
+                                 "dH_prev", "dU_prev", "dH_last", "dU_last"]), ""]
+    best = best_at(rows)
+    cases = sorted({k[0] for k in best})
+    labels = ["newton warm", "ipopt warm", "newton cold", "ipopt cold", "shipped warm", "shipped cold",
+              "solve_bvp warm", "solve_bvp cold"]
+    tab = []
+    for c in cases:
+        r = {"case": f"{c[0]:g} deg / {c[1]:g}"}
+        for lab in labels:
+            b = best.get((c, lab))
+            if b is None:
+                r[lab] = "not reached"
+            elif lab.startswith("solve_bvp"):
+                r[lab] = f"{b['time_s'] * 1e3:.1f} ms (tol {b['tol']:g})"
+            elif lab.startswith("shipped"):
+                r[lab] = f"{b['time_s'] * 1e3:.1f} ms (N={b.get('intervals')})"
+            else:
+                r[lab] = f"{b['time_s'] * 1e3:.1f} ms ({b.get('scheme')} K={b.get('degree')} N={b.get('intervals')})"
+        nw, sb = best.get((c, "newton warm")), best.get((c, "solve_bvp warm"))
+        r["solve_bvp warm / newton warm"] = f"{sb['time_s'] / nw['time_s']:.1f}" if nw and sb else ""
+        dw = best.get((c, "shipped warm"))
+        r["solve_bvp warm / shipped warm"] = f"{sb['time_s'] / dw['time_s']:.1f}" if dw and sb else ""
+        nc, sc = best.get((c, "newton cold")), best.get((c, "solve_bvp cold"))
+        r["newton cold / solve_bvp cold"] = f"{nc['time_s'] / sc['time_s']:.2f}" if nc and sc else ""
+        tab.append(r)
+    lines += ["## Fastest run reaching a relative error of 1e-6 in H and U, per case", "",
+              md_table(tab, ["case"] + labels + ["solve_bvp warm / newton warm", "solve_bvp warm / shipped warm",
+                                                 "newton cold / solve_bvp cold"]), ""]
+    for sec, cols in (("study", ["scheme", "degree", "intervals", "method", "mode", "inclination_deg",
+                                 "holdup", "time_s", "err_H", "err_U", "err_nu", "err_u", "err_T", "status"]),
+                      ("baseline", ["tol", "mode", "inclination_deg", "holdup", "time_s", "intervals",
+                                    "err_H", "err_U", "err_nu", "err_u", "err_T", "status"]),
+                      ("defaults", None), ("scaling", None), ("fig1", None)):
+        sel = [r for r in rows if r.get("section") == sec]
+        if not sel:
+            continue
+        if cols is None:
+            cols = []
+            for r in sel:
+                cols += [k for k in r if k not in cols and k != "section"]
+        lines += [f"## {sec}", "", md_table(sel, cols), ""]
+    tmp = out / "report.md.tmp"
+    tmp.write_text("\n".join(lines))
+    os.replace(tmp, out / "report.md")
 
 
 if __name__ == "__main__":
