@@ -410,7 +410,10 @@ class InclineSolver:
 
         First the dense-core guess at the case itself, then the dense-core guess at the
         anchor inclination (22 deg by default, where the guess converges for hold-ups
-        from 1 to 40) and the case's hold-up (at most 40), then at the anchor hold-up;
+        from 1 to 40) and hold-up 10, continued first in inclination, then in hold-up:
+        the path runner.solve_incline_cases takes (chains start at hold-up 10), so that
+        where the model has two solutions (28 deg) a single case and a sweep agree;
+        then at the anchor hold-up;
         last, solutions shot from the free surface at thin flows (:mod:`kinetic_bvp.guess`).
         Every start but the first is followed by continuation to the case.
         """
@@ -418,7 +421,7 @@ class InclineSolver:
         P = mdl.unpack_parameters(theta)
         incl, hold = math.degrees(P["inclination_rad"]), P["holdup"]
         a_incl = min(incl, nm.anchor_inclination_deg)
-        cands = [("guess", incl, hold), ("guess", a_incl, min(hold, 40.0)),
+        cands = [("guess", incl, hold), ("guess", a_incl, 10.0),
                  ("guess", a_incl, nm.anchor_holdup),
                  ("shoot", incl, nm.anchor_holdup), ("shoot", incl, 6.0)]
         if hold <= 12.0:
@@ -500,7 +503,21 @@ class InclineSolver:
                     fun, H, cst, cont_path = fun_a, H_a, {"status": "ok", "last": st_a}, []
                     break
                 anchor_sol = Solution.from_mesh(th_a, fun_a, H_a, self, {"status": "anchor"})
-                fun, H, cst, cont_path = self.continuation(th_a, anchor_sol, theta)
+                legs = [theta]
+                ih = mdl.PARAMETER_NAMES.index("holdup")
+                if how == "guess" and th_a[ih] != theta[ih] and th_a[0] != theta[0]:
+                    mid = np.array(theta, float)
+                    mid[ih] = th_a[ih]               # first in inclination, then in hold-up
+                    legs = [mid, theta]
+                cont_path = []
+                th_from, sol_from = th_a, anchor_sol
+                for leg in legs:
+                    fun, H, cst, p = self.continuation(th_from, sol_from, leg)
+                    cont_path += p
+                    if fun is None:
+                        break
+                    th_from = leg
+                    sol_from = Solution.from_mesh(leg, fun, H, self, {"status": "waypoint"})
                 if fun is not None:
                     break
                 tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}), then continuation: stopped at "

@@ -325,14 +325,15 @@ for _ in range(3):
     f, H, st = sv.solve_on_mesh(th, mesh, fp, Hp, method="newton")
     best = min(best, time.perf_counter() - t0); it = st["iterations"]
 out = {"intervals": N, "scheme": scheme, "degree": K, "n_unknowns": col.n_w, "build_s": t_col + t_rf,
-       "newton_s": best, "newton_iterations": it, "newton_status": st["status"]}
+       "newton_s": best, "newton_iterations": it, "newton_status": st["status"],
+       "peak_rss_newton_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 if do_ipopt:
     t0 = time.perf_counter(); col.solver("ipopt", sv._ipopt_options()); out["ipopt_build_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fp, Hp = sv.predict(f0, H0, th0, th)
     f, H, st = sv.solve_on_mesh(th, mesh, fp, Hp, method="ipopt")
     out.update(ipopt_s=time.perf_counter() - t0, ipopt_iterations=st["iterations"], ipopt_status=st["status"])
-out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # with IPOPT
 print("RESULT " + json.dumps(out))
 """
 
