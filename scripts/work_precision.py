@@ -425,6 +425,8 @@ def plot(rows, path):
                 key = f"{r['method']} {r['scheme']} K={r['degree']}"
                 x = r["intervals"]
             elif r["section"] == "baseline":
+                if r.get("holdup") != 10.0:      # the study's cases only: the medians compare alike
+                    continue
                 key = "solve_bvp"
                 x = -math.log10(r["tol"])
             else:
@@ -439,12 +441,12 @@ def plot(rows, path):
             ax.loglog(t, e, style, label=key, lw=2.5 if key == "solve_bvp" else 1.2, ms=3)
         ax.axhline(1e-6, color="grey", lw=0.8, ls=":")
         ax.set_xlabel(f"{mode} run time per case (s), median over cases")
-        ax.set_title(f"{mode}: max(rel. error of H, of U) vs time")
+        ax.set_title(f"{mode}: max(rel. error of H, U), hold-up 10 at 22/25/28 deg")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("relative error (median over cases)")
     axes[1].legend(fontsize=6, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=80)
     plt.close(fig)
 
 
