@@ -145,7 +145,14 @@ def run_file(path, outdir, overrides=(), echo=print) -> int:
 
     def progress(case, sol):
         nonlocal failures
-        write_incline_result(case, sol, outdir)
+        extra = None
+        if sol.converged:           # dH, dU, dq w.r.t. the parameters (CasADi IFT sensitivities, issue 7)
+            from .sensitivity import sensitivities
+            try:
+                extra = {"sensitivities": sensitivities(sol, case)}
+            except Exception as err:  # a derivative must not lose the solution
+                extra = {"sensitivities": {"available": False, "message": f"{type(err).__name__}: {err}"}}
+        write_incline_result(case, sol, outdir, extra=extra)
         if sol.converged:
             echo(f"{case['name']}/{case['id']}: converged: H/d = {sol.H:.6g}, U/(gd)^1/2 = {sol.U:.6g} "
                  f"({sol.wall_time_s:.2f} s)")
