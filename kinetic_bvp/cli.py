@@ -1,4 +1,4 @@
-"""Command line: ``kinetic-bvp run|figures|sweep|jacobian``."""
+"""Command line: ``kinetic-bvp run|figures|sweep|jacobian|fit``."""
 from __future__ import annotations
 
 import argparse
@@ -108,6 +108,15 @@ def _cmd_jacobian(args) -> int:
     return 0 if rep.get("ok", True) else 1
 
 
+def _cmd_fit(args) -> int:
+    from .fit import run_fit_file
+    try:
+        return run_fit_file(args.spec, args.output, args.set)
+    except cfg.CaseError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="kinetic-bvp", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -143,6 +152,13 @@ def main(argv=None) -> int:
                    help="numpy.linalg.cond on the dense matrix up to this size, else a sparse 1-norm "
                         "estimate (default 6000; the dense SVD of n = 4800 takes ~1 min)")
     j.set_defaults(func=_cmd_jacobian)
+    ft = sub.add_parser("fit", help="fit material parameters to measured flows, the BVPs of all points as the "
+                                     "constraints of one NLP (docs/fit.md)")
+    ft.add_argument("spec", help="fit file (YAML): base, free, data, compare, fit")
+    ft.add_argument("-o", "--output", required=True, help="output folder (fit.json, points.csv, fit.png)")
+    ft.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a key of the fit file (dotted keys: free.chain_constant.bounds=[0.1,1])")
+    ft.set_defaults(func=_cmd_fit)
     args = p.parse_args(argv)
     return args.func(args)
 
