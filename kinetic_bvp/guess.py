@@ -78,6 +78,20 @@ def shoot_from_top(nu_top, theta, opts: mdl.ModelOptions, n_steps: int, keep_pat
     return residual, x, (np.array(path) if keep_path else None), u_base
 
 
+def refine_bracket(theta, opts: mdl.ModelOptions, a: float, b: float, n_steps: int, rounds: int = 3) -> float:
+    """Midpoint of a sign-change bracket [a, b] of the shooting residual, narrowed ``rounds``
+    times on 33-point sub-grids (between live trajectories)."""
+    for _ in range(rounds):
+        g = np.linspace(a, b, 33)
+        rg, _, _, _ = shoot_from_top(g, theta, opts, n_steps)
+        ok2, s2 = np.isfinite(rg), np.sign(rg)
+        j = np.where(ok2[:-1] & ok2[1:] & (s2[:-1] != s2[1:]))[0]
+        if not j.size:
+            break
+        a, b = g[j[0]], g[j[0] + 1]
+    return 0.5 * (a + b)
+
+
 def find_top_fraction(theta, opts: mdl.ModelOptions, n_steps: int = 600, n_grid: int = 160,
                       rounds: int = 6):
     """nu_top at which the downward trajectory satisfies the base conditions, or None.
@@ -96,16 +110,7 @@ def find_top_fraction(theta, opts: mdl.ModelOptions, n_steps: int = 600, n_grid:
         sgn = np.sign(r)
         idx = np.where(ok[:-1] & ok[1:] & (sgn[:-1] != sgn[1:]))[0]
         if idx.size:
-            a, b = grid[idx[0]], grid[idx[0] + 1]
-            for _ in range(3):         # refine the bracket
-                g = np.linspace(a, b, 33)
-                rg, _, _, _ = shoot_from_top(g, theta, opts, n_steps)
-                ok2, s2 = np.isfinite(rg), np.sign(rg)
-                j = np.where(ok2[:-1] & ok2[1:] & (s2[:-1] != s2[1:]))[0]
-                if not j.size:
-                    break
-                a, b = g[j[0]], g[j[0] + 1]
-            return 0.5 * (a + b)
+            return refine_bracket(theta, opts, grid[idx[0]], grid[idx[0] + 1], n_steps)
         # zoom on the edges of the live range
         live = np.where(ok)[0]
         edges = []
@@ -120,11 +125,9 @@ def find_top_fraction(theta, opts: mdl.ModelOptions, n_steps: int = 600, n_grid:
     return None
 
 
-def shooting_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray, n_steps: int = 600):
-    """(node values nx x len(t_nodes), H) of a shot solution, or None if shooting fails."""
-    nu_top = find_top_fraction(theta, opts, n_steps=n_steps)
-    if nu_top is None:
-        return None
+def shot_profile(theta, opts: mdl.ModelOptions, nu_top: float, t_nodes: np.ndarray, n_steps: int = 600):
+    """(physical node values nx x len(t_nodes), H) of the trajectory shot down from the top with
+    volume fraction ``nu_top``, on the nodes t = y/H, or None if the trajectory fails."""
     r, xb, path, u_base = shoot_from_top(np.array([nu_top]), theta, opts, n_steps, keep_path=True)
     if not np.isfinite(r[0]):
         return None
@@ -135,9 +138,17 @@ def shooting_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray, n_steps: 
     u = path[:, 1] - path[-1, 1] + u_base[0]
     order = np.argsort(y)
     cols = [path[:, 0], u, path[:, 2], path[:, 3], path[:, 4], V]
-    ynodes = t_nodes * H
+    ynodes = np.asarray(t_nodes, float) * H
     X = np.vstack([np.interp(ynodes, y[order], q[order]) for q in cols])
     return X, H
+
+
+def shooting_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray, n_steps: int = 600):
+    """(node values nx x len(t_nodes), H) of a shot solution, or None if shooting fails."""
+    nu_top = find_top_fraction(theta, opts, n_steps=n_steps)
+    if nu_top is None:
+        return None
+    return shot_profile(theta, opts, nu_top, t_nodes, n_steps)
 
 
 def dense_core_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray):

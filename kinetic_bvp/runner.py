@@ -107,6 +107,8 @@ def write_incline_result(case: dict, sol: Solution, outdir: Path, plot: bool = T
         (d / "profiles.png").unlink(missing_ok=True)
     summary = sol.summary(case)
     summary.update(extra or {})
+    if "diagnosis" not in summary:
+        summary["diagnosis"] = _diagnosis(sol)
     io.atomic_write_json(d / "summary.json", summary)
     return d
 
@@ -125,6 +127,27 @@ def run_heap_case(case: dict) -> dict:
     res["converged"] = res.get("outcome") == "converged"
     res["case"] = case
     return res
+
+
+def _diagnosis(sol) -> dict:
+    """The physical diagnosis of a solve (:func:`kinetic_bvp.envelope.classify`) for summary.json:
+    its label (dense, near_jamming, chain_reaches_depth, ... or the failure's class), flags,
+    reason and, for every case, what the dense-core rheology expects (eq. 26)."""
+    from . import envelope
+    out = {"label": None, "flags": [], "reason": "", "expected": "", "nu_core_eq26": None,
+           "dense_core_max_inclination_deg": None}
+    try:
+        d = envelope.classify(sol)
+        out.update(label=d.label, flags=list(d.flags), reason=d.reason)
+    except Exception as err:  # noqa: BLE001 - a diagnosis must not lose the solution
+        out["reason"] = f"no diagnosis: {type(err).__name__}: {err}"
+    try:
+        ex = envelope.expectation(sol.theta, sol.solver.options if sol.solver is not None else None)
+        out.update(expected=ex["text"], nu_core_eq26=ex["nu_core"],
+                   dense_core_max_inclination_deg=ex["dense_core_max_inclination_deg"])
+    except Exception as err:  # noqa: BLE001
+        out["expected"] = f"no expectation: {type(err).__name__}: {err}"
+    return out
 
 
 def run_file(path, outdir, overrides=(), echo=print) -> int:
@@ -152,13 +175,19 @@ def run_file(path, outdir, overrides=(), echo=print) -> int:
                 extra = {"sensitivities": sensitivities(sol, case)}
             except Exception as err:  # a derivative must not lose the solution
                 extra = {"sensitivities": {"available": False, "message": f"{type(err).__name__}: {err}"}}
+        diag = _diagnosis(sol)
+        extra = dict(extra or {}, diagnosis=diag)
         write_incline_result(case, sol, outdir, extra=extra)
         if sol.converged:
             echo(f"{case['name']}/{case['id']}: converged: H/d = {sol.H:.6g}, U/(gd)^1/2 = {sol.U:.6g} "
-                 f"({sol.wall_time_s:.2f} s)")
+                 f"({sol.wall_time_s:.2f} s)" + (f" [{diag['label']}]" if diag.get("label") not in (None, "dense")
+                                                  else ""))
         else:
             failures += 1
-            echo(f"{case['name']}/{case['id']}: {sol.outcome}: {sol.message}")
+            why = diag.get("reason") or ""
+            if sol.message and sol.message[:60] in why:     # the reason repeats the message: say only what is new
+                why = f"expected: {diag.get('expected')}" if diag.get("expected") else ""
+            echo(f"{case['name']}/{case['id']}: {sol.outcome}: {sol.message}" + (f"\n    why: {why}" if why else ""))
 
     solve_incline_cases(cases, progress=progress)
     return failures

@@ -48,6 +48,7 @@ class Solution:
         self.outcome = "not_run"
         self.message = ""
         self.checks = Checks()
+        self.failed_checks: tuple = ()      # names of the verification checks that failed (finalize)
         self.stats: dict = {}
         self.wall_time_s = math.nan
         self.solver = None
@@ -123,6 +124,7 @@ class Solution:
                             "neighbouring case, more mesh intervals, or a smaller continuation step.")
             return
         failed = []
+        names = []                 # the names of the checks that failed (self.failed_checks)
         res_lim = max(1e-8, 10 * self.solver.numerics.ipopt_tol)
         limits = {"nlp_residual": res_lim, "boundary_residual": res_lim, "defect": 10 * self.solver.numerics.defect_tol,
                   "shear_balance": tol, "pressure_balance": max(tol, 1e-5), "holdup_balance": tol,
@@ -134,9 +136,12 @@ class Solution:
             v = getattr(c, k)
             if not (v <= lim):
                 failed.append(f"{k} = {v:.2e} > {lim:.0e}")
+                names.append(k)
         nu = self.profiles["nu"]
         if not (np.all(nu > 0) and np.all(nu < self.solver.options.nu_singular) and np.all(self.profiles["T"] > 0)):
             failed.append("nu or T outside the physical range")
+            names.append("physical_range")
+        self.failed_checks = tuple(names)
         if failed:
             self.outcome = "not_verified"
             hint = ("a tighter numerics.ipopt_tol" if any(f.startswith(("nlp_", "boundary_")) for f in failed)

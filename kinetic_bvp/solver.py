@@ -68,6 +68,22 @@ class Numerics:
     method: str = "auto"
 
 
+def path_point(theta_from, theta_to, s: float) -> np.ndarray:
+    """The parameters at s in [0, 1] on the continuation path from theta_from to theta_to:
+    linear in every parameter but the hold-up, which is interpolated geometrically."""
+    theta_from, theta_to = np.asarray(theta_from, float), np.asarray(theta_to, float)
+    ih = mdl.PARAMETER_NAMES.index("holdup")
+    th = theta_from + s * (theta_to - theta_from)
+    th[ih] = math.exp(math.log(theta_from[ih]) + s * (math.log(theta_to[ih]) - math.log(theta_from[ih])))
+    return th
+
+
+def halved_mesh(mesh) -> np.ndarray:
+    """The mesh with every interval split in two."""
+    mesh = np.asarray(mesh, float)
+    return np.sort(np.concatenate([mesh, 0.5 * (mesh[1:] + mesh[:-1])]))
+
+
 def graded_mesh(n: int, grading: float) -> np.ndarray:
     """Mesh on [0, 1] clustered toward both ends: (1-a) s + a (1 - cos(pi s))/2."""
     s = np.linspace(0.0, 1.0, n + 1)
@@ -96,7 +112,21 @@ class InclineSolver:
             self._collocations[n_intervals] = col
         return self._collocations[n_intervals]
 
-    def _ipopt_options(self):
+    def _ipopt_wall_budget(self) -> float:
+        """IPOPT's ``max_wall_time`` for the next call: the time left before the solve's deadline,
+        rounded down on the ladder 0.1 s x 2^(k/4) (at most 16 % below the time left, and only
+        a few NLP solvers built per mesh size), at most ``numerics.time_limit_s``.  Without
+        this a call begun just before the deadline could run a whole ``time_limit_s`` past it
+        (the stress run saw 94 s on a 60 s limit).  0 when less than 0.1 s is left."""
+        full = float(self.numerics.time_limit_s)
+        if self._deadline is None:
+            return full
+        left = self._deadline - time.perf_counter()
+        if left < 0.1:
+            return 0.0
+        return min(full, 0.1 * 2.0 ** (math.floor(4.0 * math.log2(left / 0.1)) / 4.0))
+
+    def _ipopt_options(self, wall: float | None = None):
         # mumps_scaling 0: the variables and equations are scaled already, and MUMPS's own
         # scaling of this square KKT system (zero Hessian block) is what made IPOPT stall on
         # meshes of 600+ intervals (issue 4); with it off, eps y'' = y on 10,000 Radau-3
@@ -106,7 +136,7 @@ class InclineSolver:
         # limited-memory approximation was tried and fails more often from cold guesses.
         return {"ipopt.tol": self.numerics.ipopt_tol, "ipopt.constr_viol_tol": self.numerics.ipopt_tol,
                 "ipopt.max_iter": self.numerics.max_iter, "ipopt.mumps_scaling": 0,
-                "ipopt.max_wall_time": float(self.numerics.time_limit_s),
+                "ipopt.max_wall_time": float(self.numerics.time_limit_s if wall is None else wall),
                 "ipopt.hessian_approximation": "exact"}
 
     def rhs_numpy(self, theta):
@@ -232,7 +262,11 @@ class InclineSolver:
                 status = "residual too large"
             iters = int(rst.get("iter_count", -1))
         else:
-            solver = col.solver("ipopt", self._ipopt_options())
+            wall = self._ipopt_wall_budget()
+            if wall <= 0.0:
+                return (np.full_like(w0, np.nan), np.full(col.n_g, np.nan), False,
+                        "time limit (numerics.time_limit_s) reached before IPOPT could start", 0)
+            solver = col.solver("ipopt", self._ipopt_options(wall))
             try:
                 res = solver(x0=w0, p=P, lbg=0, ubg=0, lbx=lb, ubx=ub)
                 w = np.array(res["x"]).ravel()
@@ -294,7 +328,7 @@ class InclineSolver:
             total_wall += st2["wall_time_s"]
             if not st2["success"] and 2 * fun.N <= nm.max_intervals:
                 # too big a jump: halve every interval of the current mesh instead
-                split = np.sort(np.concatenate([fun.mesh, 0.5 * (fun.mesh[1:] + fun.mesh[:-1])]))
+                split = halved_mesh(fun.mesh)
                 fun2, H2, st2 = self.solve_on_mesh(theta, split, fun, H)
                 history.append((len(split) - 1, st2["method"], st2["status"], st2["iterations"]))
                 total_iter += st2["iterations"]
@@ -366,12 +400,9 @@ class InclineSolver:
         step is rejected), give up below 1/1024.  Returns (fun, H, stats, path).
         """
         theta_from, theta_to = np.asarray(theta_from, float), np.asarray(theta_to, float)
-        ih = mdl.PARAMETER_NAMES.index("holdup")
 
         def at(s):
-            th = theta_from + s * (theta_to - theta_from)
-            th[ih] = math.exp(math.log(theta_from[ih]) + s * (math.log(theta_to[ih]) - math.log(theta_from[ih])))
-            return th
+            return path_point(theta_from, theta_to, s)
 
         fun, H = sol_from.fun, sol_from.H
         s, ds, steps, path = 0.0, 1.0, 0, []
@@ -438,28 +469,43 @@ class InclineSolver:
         nm = self.numerics
         th = np.array(theta, float)
         th[0], th[1] = math.radians(inclination_deg), holdup
+        if how == "guess":
+            build = lambda tn: gs.dense_core_guess(th, self.options, tn)        # noqa: E731
+        else:
+            build = lambda tn: gs.shooting_guess(th, self.options, tn, n_steps=int(200 * holdup) + 400)  # noqa: E731
+        fun, H, st = self.solve_from_profile(th, build, method="newton" if how == "guess" else "auto")
+        if fun is None or not st["success"]:
+            return None
+        return th, fun, H, st
+
+    def solve_from_profile(self, theta, build, method: str = "auto"):
+        """Solve on the initial graded mesh from a physical profile: ``build(t_nodes)`` returns
+        (node values nx x len(t_nodes), H) or None (e.g. :func:`guess.dense_core_guess`,
+        :func:`guess.shot_profile`).  Returns (fun, H, stats), or (None, None, None) if the
+        profile could not be built."""
+        nm = self.numerics
         mesh = graded_mesh(nm.intervals, nm.grading)
         col = self.collocation(nm.intervals)
-        tn = mesh_nodes(mesh, col.tau)
-        if how == "guess":
-            g = gs.dense_core_guess(th, self.options, tn)
-        else:
-            g = gs.shooting_guess(th, self.options, tn, n_steps=int(200 * holdup) + 400)
+        g = build(mesh_nodes(mesh, col.tau))
         if g is None:
-            return None
+            return None, None, None
         X, H0 = g
         X = inc.to_solver(X, self.options, nm.transformed)
         start = MeshFunction(mesh, col.tau, X[:, :-1], X[:, -1])
-        fun, H, st = self.solve_on_mesh(th, mesh, start, H0, method="newton" if how == "guess" else "auto")
-        if not st["success"]:
-            return None
-        return th, fun, H, st
+        return self.solve_on_mesh(theta, mesh, start, H0, method=method)
 
     def solve(self, theta, warm: "Solution | None" = None, cold_fallback: bool = True) -> "Solution":
         """Solve one case; ``warm`` is a neighbouring solution to start from (continuation).
 
         If continuation from ``warm`` fails, a cold start is tried when ``cold_fallback``.
+        The wall-clock limit ``numerics.time_limit_s`` holds for this call only.
         """
+        try:
+            return self._solve(theta, warm, cold_fallback)
+        finally:
+            self._deadline = None        # other entry points (solve_on_mesh, ...) have no limit
+
+    def _solve(self, theta, warm, cold_fallback):
         t_start = time.perf_counter()
         self._deadline = t_start + self.numerics.time_limit_s
         theta = np.asarray(theta, float)
@@ -533,11 +579,55 @@ class InclineSolver:
         st["continuation_path"] = cont_path
         sol = Solution.from_mesh(theta, fun, H, self, st)
         sol.finalize()
-        if not sol.converged and st.get("time_limit"):
+        sol = self._refine_unverified(theta, sol, st)
+        if not sol.converged and (st.get("time_limit") or time.perf_counter() > self._deadline):
             sol.outcome = "time_limit"
-            sol.message = self._time_limit_message(f"mesh refinement stopped on {fun.N} intervals; "
+            sol.message = self._time_limit_message(f"the solve stopped on {sol.fun.N} intervals; "
                                                    + sol.message)
         sol.wall_time_s = time.perf_counter() - t_start      # verification included
+        return sol
+
+    #: checks that a finer mesh can fix (the others are the algebraic residuals of the solve)
+    DISCRETISATION_CHECKS = ("defect", "reintegration", "pressure_balance", "shear_balance", "holdup_balance")
+
+    def _refine_unverified(self, theta, sol: "Solution", st: dict, max_halvings: int = 2) -> "Solution":
+        """A solution that solved but failed a discretisation check of :meth:`Solution.finalize`
+        (the defect, the RK4 re-integration or a global balance: the mesh under-resolves a
+        layer that the defect estimate missed) is re-solved on the mesh with every interval
+        halved, up to ``max_halvings`` times while time and ``max_intervals`` allow.  The
+        first verified solution is returned, else the last one, still ``not_verified``, with
+        the halvings tried added to its message."""
+        if sol.outcome != "not_verified" or not st.get("success"):
+            return sol
+        failed = set(getattr(sol, "failed_checks", ()))
+        if not failed or not failed <= set(self.DISCRETISATION_CHECKS):
+            return sol
+        tried = []
+        for _ in range(max_halvings):
+            fun, H = sol.fun, sol.H
+            if 2 * fun.N > self.numerics.max_intervals:
+                tried.append(f"not past numerics.max_intervals = {self.numerics.max_intervals}")
+                break
+            if self._deadline is not None and time.perf_counter() > self._deadline:
+                tried.append("skipped: time limit reached")
+                break
+            split = halved_mesh(fun.mesh)
+            f2, H2, st2 = self.solve_on_mesh(theta, split, fun, H, method="newton")
+            tried.append(f"{2 * fun.N} intervals: {st2['status']}")
+            if not st2["success"]:
+                break
+            st2 = dict(st2, iterations_total=st.get("iterations_total", 0) + st2["iterations"],
+                       history=list(st.get("history", [])) + [(2 * fun.N, st2["method"], st2["status"],
+                                                                 st2["iterations"])],
+                       continuation_steps=st.get("continuation_steps", 0),
+                       continuation_path=st.get("continuation_path", []))
+            new = Solution.from_mesh(theta, f2, H2, self, st2)
+            new.finalize()
+            sol, st = new, st2
+            if new.converged:
+                return new
+        if tried and not sol.converged:
+            sol.message += f" (re-solved with every interval halved: {'; '.join(tried)})"
         return sol
 
     def _time_limit_message(self, where: str) -> str:
