@@ -92,16 +92,26 @@ def refine_bracket(theta, opts: mdl.ModelOptions, a: float, b: float, n_steps: i
     return 0.5 * (a + b)
 
 
+class ShootingTimeout(Exception):
+    """The wall-clock deadline passed while shooting (see :func:`find_top_fraction`)."""
+
+
 def find_top_fraction(theta, opts: mdl.ModelOptions, n_steps: int = 600, n_grid: int = 160,
-                      rounds: int = 6):
+                      rounds: int = 6, deadline: float | None = None):
     """nu_top at which the downward trajectory satisfies the base conditions, or None.
 
     Scans (0.005, nu_singular - 0.005); where no sign change is seen between live
     trajectories, it zooms on the edge of the live range (the separatrix near which
-    the roots sit, in a window that narrows with the hold-up).
+    the roots sit, in a window that narrows with the hold-up).  A round costs about
+    n_grid x n_steps model evaluations (seconds for thick flows), so with a ``deadline``
+    (``time.perf_counter()`` value) it raises :class:`ShootingTimeout` between rounds once
+    the deadline has passed.
     """
+    import time
     lo, hi = 0.005, opts.nu_singular - 0.005
     for _ in range(rounds):
+        if deadline is not None and time.perf_counter() > deadline:
+            raise ShootingTimeout("time limit reached while shooting from the free surface")
         grid = np.linspace(lo, hi, n_grid)
         r, _, _, _ = shoot_from_top(grid, theta, opts, n_steps)
         ok = np.isfinite(r)
@@ -143,9 +153,11 @@ def shot_profile(theta, opts: mdl.ModelOptions, nu_top: float, t_nodes: np.ndarr
     return X, H
 
 
-def shooting_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray, n_steps: int = 600):
-    """(node values nx x len(t_nodes), H) of a shot solution, or None if shooting fails."""
-    nu_top = find_top_fraction(theta, opts, n_steps=n_steps)
+def shooting_guess(theta, opts: mdl.ModelOptions, t_nodes: np.ndarray, n_steps: int = 600,
+                   deadline: float | None = None):
+    """(node values nx x len(t_nodes), H) of a shot solution, or None if shooting fails
+    (:class:`ShootingTimeout` past the ``deadline``, as in :func:`find_top_fraction`)."""
+    nu_top = find_top_fraction(theta, opts, n_steps=n_steps, deadline=deadline)
     if nu_top is None:
         return None
     return shot_profile(theta, opts, nu_top, t_nodes, n_steps)

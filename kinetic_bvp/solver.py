@@ -472,7 +472,8 @@ class InclineSolver:
         if how == "guess":
             build = lambda tn: gs.dense_core_guess(th, self.options, tn)        # noqa: E731
         else:
-            build = lambda tn: gs.shooting_guess(th, self.options, tn, n_steps=int(200 * holdup) + 400)  # noqa: E731
+            build = lambda tn: gs.shooting_guess(th, self.options, tn, n_steps=int(200 * holdup) + 400,  # noqa: E731
+                                                 deadline=self._deadline)
         fun, H, st = self.solve_from_profile(th, build, method="newton" if how == "guess" else "auto")
         if fun is None or not st["success"]:
             return None
@@ -538,8 +539,13 @@ class InclineSolver:
                 if time.perf_counter() > self._deadline:
                     return Solution.failure(theta, self, "time_limit", self._time_limit_message(
                         "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
-                a = self.anchor(theta, incl, hold, how)
                 what = "dense-core guess" if how == "guess" else "shooting"
+                try:
+                    a = self.anchor(theta, incl, hold, how)
+                except gs.ShootingTimeout:
+                    tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}): stopped by the time limit")
+                    return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                        "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
                 if a is None:
                     tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}): "
                                  + ("Newton did not converge" if how == "guess" else "no shooting root"))
@@ -568,6 +574,10 @@ class InclineSolver:
                     break
                 tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}), then continuation: stopped at "
                              f"path parameter {cst.get('reached', 0.0):.3f} ({cst['status']})")
+            if fun is None and time.perf_counter() > self._deadline:
+                # the last start was cut short by the limit: not evidence that none exists
+                return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                    "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
             if fun is None:
                 return Solution.failure(theta, self, "no_start",
                                         "no starting solution: " + "; ".join(tried) + ". The case may have "

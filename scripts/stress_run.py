@@ -12,6 +12,7 @@ rewritten atomically after every case; a rerun skips the cases already in it.
 
     python scripts/stress_run.py -o output/stress_run                 # 500 cases, 2 workers, 60 s / 90 s
     python scripts/stress_run.py -o output/stress_run --report        # counts from the CSV only
+    python scripts/stress_run.py -o output/stress_run --retry hard_timeout,solver_error   # solve those again
 """
 from __future__ import annotations
 
@@ -142,6 +143,8 @@ def main(argv=None):
                     help="warm start from the nearest converged case within this normalised distance (0: cold)")
     ap.add_argument("--method", default="auto", choices=["auto", "newton", "ipopt"])
     ap.add_argument("--limit", type=int, default=None, help="solve at most this many new cases in this run")
+    ap.add_argument("--retry", default="", metavar="OUTCOMES",
+                    help="comma-separated outcomes to solve again on resume (e.g. hard_timeout,solver_error)")
     ap.add_argument("--report", action="store_true", help="only print the counts of the CSV")
     a = ap.parse_args(argv)
     out = Path(a.outdir)
@@ -165,7 +168,8 @@ def main(argv=None):
     cases = env.order_cases(draw_cases(a.cases, a.seed))
     order = [c["id"] for c in cases]
     rows = read_rows(csv_path)
-    todo = [c for c in cases if c["id"] not in rows]
+    retry = {x.strip() for x in a.retry.split(",") if x.strip()}
+    todo = [c for c in cases if c["id"] not in rows or rows[c["id"]].get("outcome") in retry]
     if a.limit is not None:
         todo = todo[:a.limit]
     print(f"{len(cases)} cases, {len(rows)} done in an earlier run, {len(todo)} to solve "

@@ -220,3 +220,12 @@ def test_run_summary_and_command_line_carry_the_diagnosis(tmp_path):
     assert not by[35]["converged"] and d35["label"] in env.FAILURE_LABELS
     assert "no dense core can balance the slope" in d35["reason"]
     assert any("why:" in ln and "31.8 deg" in ln for ln in lines)
+
+
+def test_shooting_stops_at_the_deadline():
+    import time
+    from kinetic_bvp import guess as gs
+    from kinetic_bvp import model as mdl
+    th = inc.theta_vector(25.0, 8.7, 0.48, 0.79, 0.29)
+    with pytest.raises(gs.ShootingTimeout):
+        gs.find_top_fraction(th, mdl.ModelOptions(), n_steps=2100, deadline=time.perf_counter() - 1.0)
