@@ -412,8 +412,6 @@ def format_cell(v, digits: int = 10) -> str:
     return "" if v is None else str(v)
 
 
-_fmt = format_cell
-
 
 def _key(incl, hold):
     return f"{incl:g}@{hold:g}"
@@ -531,7 +529,7 @@ def existence_map(incl_grid, holdup_grid, restitution: float = 0.60, chain_const
         w.writerow(MAP_COLUMNS)
         for k in sorted(rows):
             r = rows[k]
-            w.writerow([_fmt(r.get(c)) for c in MAP_COLUMNS])
+            w.writerow([format_cell(r.get(c)) for c in MAP_COLUMNS])
         io.atomic_write_text(csv_path, buf.getvalue())
         state["tried"] = {f"{a}_{c}_{b}": sorted(v) for (a, c, b), v in tried.items()}
         io.atomic_write_json(state_path, state)

@@ -84,7 +84,7 @@ from . import model as mdl
 from . import reference as ref
 from . import sensitivity as sens
 from .collocation import MeshFunction, equidistribute
-from .solution import Solution
+from .solution import Solution, finite_or_none as _num
 
 #: Parameters that may be fitted (case-file key names).
 FREE_PARAMETERS = ("restitution", "chain_constant", "bumpiness", "top_pressure", "top_flux_coefficient")
@@ -889,21 +889,18 @@ def residual_system(spec: FitSpec, items: list, names: list):
         dH, dU = J[0], J[1]
         if pt.mode == "depth":
             dU = dU - dU[HOLDUP_INDEX] * dH / dH[HOLDUP_INDEX]
-        row = np.zeros(ncol)
-        row[:len(names)] = dU[idx]
-        if i in nuis:
-            row[len(names) + nuis.index(i)] = dU[HOLDUP_INDEX]
-        rows.append(row / pt.U_sigma)
-        res.append((U - pt.U) / pt.U_sigma)
-        labels.append(f"{pt.id}: U")
-        if pt.H_residual:
+
+        def add(dq, resid, sigma, what):
             row = np.zeros(ncol)
-            row[:len(names)] = dH[idx]
+            row[:len(names)] = dq[idx]
             if i in nuis:
-                row[len(names) + nuis.index(i)] = dH[HOLDUP_INDEX]
-            rows.append(row / pt.H_sigma)
-            res.append((H - pt.H) / pt.H_sigma)
-            labels.append(f"{pt.id}: H")
+                row[len(names) + nuis.index(i)] = dq[HOLDUP_INDEX]
+            rows.append(row / sigma)
+            res.append(resid / sigma)
+            labels.append(f"{pt.id}: {what}")
+        add(dU, U - pt.U, pt.U_sigma, "U")
+        if pt.H_residual:
+            add(dH, H - pt.H, pt.H_sigma, "H")
     cols = list(names) + [f"holdup of {spec.points[i].id}" for i in nuis]
     return np.array(res), np.array(rows).reshape(len(rows), ncol), labels, cols
 
@@ -1025,14 +1022,6 @@ def _case_record(sol):
     return {"outcome": sol.outcome, "converged": bool(sol.converged), "message": sol.message,
             "mesh_intervals": int(sol.fun.N) if sol.fun is not None else None,
             "wall_time_s": _num(sol.wall_time_s)}
-
-
-def _num(v):
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _at_bounds(spec: FitSpec, params: dict) -> dict:

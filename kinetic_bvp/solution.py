@@ -211,16 +211,16 @@ class Solution:
         st = self.stats
         num = self.solver.numerics if self.solver else None
         out = {
-            "H_over_d": _f(self.H), "U_over_sqrt_gd": _f(self.U),
-            "flow_rate": _f(getattr(self, "flow_rate", math.nan)),
+            "H_over_d": finite_or_none(self.H), "U_over_sqrt_gd": finite_or_none(self.U),
+            "flow_rate": finite_or_none(getattr(self, "flow_rate", math.nan)),
             "holdup": self.holdup, "inclination_deg": self.inclination_deg,
             "converged": bool(self.converged), "outcome": self.outcome, "message": self.message,
-            "max_residual": _f(self.checks.nlp_residual),
+            "max_residual": finite_or_none(self.checks.nlp_residual),
             "iterations": int(st.get("iterations_total", st.get("iterations", 0)) or 0),
-            "wall_time_s": _f(self.wall_time_s),
+            "wall_time_s": finite_or_none(self.wall_time_s),
             "mesh_intervals": int(self.fun.N) if self.fun is not None else None,
             "degree": num.degree if num else None, "scheme": num.scheme if num else None,
-            "checks": {k: (_f(v) if isinstance(v, float) else v) for k, v in self.checks.as_dict().items()},
+            "checks": {k: (finite_or_none(v) if isinstance(v, float) else v) for k, v in self.checks.as_dict().items()},
             "continuation_steps": st.get("continuation_steps"),
             "refinement_history": [list(h) for h in st.get("history", [])],
         }
@@ -232,7 +232,8 @@ class Solution:
         return np.column_stack([self.profiles[k] for k in PROFILE_COLUMNS])
 
 
-def _f(v):
+def finite_or_none(v):
+    """float(v) if it is a finite number, else None (for JSON)."""
     try:
         v = float(v)
     except (TypeError, ValueError):
