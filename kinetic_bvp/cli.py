@@ -1,23 +1,32 @@
-"""Command line: ``kinetic-bvp run|figures|sweep|jacobian|fit``."""
+"""Command line: ``kinetic-bvp run|figures|sweep|jacobian|fit``.
+
+Exit status, the same for every subcommand:
+
+* 0: every case solved and its outputs written;
+* 1: a case was solved and failed (its summary.json says why), or an internal error;
+* 2: bad input or usage: one line on stderr, ``error: ...``, naming the file, the key,
+  the value and what is allowed;
+* 130: interrupted (finished cases are kept).
+
+No traceback is shown unless ``--debug`` is given (``kinetic-bvp --debug run ...``).
+"""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
 from . import config as cfg
+from . import io as kio
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
 def _cmd_run(args) -> int:
     from .runner import run_file
-    try:
-        failures = run_file(args.case, args.output, args.set)
-    except cfg.CaseError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    failures = run_file(args.case, args.output, args.set)
     if failures:
         print(f"{failures} case(s) failed; see the summary.json files in {args.output}", file=sys.stderr)
     return 1 if failures else 0
@@ -26,13 +35,20 @@ def _cmd_run(args) -> int:
 def _cmd_figures(args) -> int:
     from . import figures, io
     from .runner import solve_incline_cases, write_incline_result
-    out = Path(args.output)
     cdir = Path(args.configs)
+    if not cdir.is_dir():
+        raise cfg.CaseError(f"--configs {args.configs}: not a folder (it holds the fig1_*.yaml cases)")
+    files = sorted(cdir.glob("fig1_*.yaml"))
+    if not files:
+        raise cfg.CaseError(f"--configs {args.configs}: no fig1_*.yaml case files in this folder")
+    all_cases = [cfg.load_cases(f, args.set) for f in files]      # every input checked before any solve
+    heap_file = cdir / "heap_fig3.yaml"
+    hc = cfg.load_cases(heap_file)[0] if heap_file.exists() else None
+    out = kio.prepare_output_dir(args.output)
     t0 = time.perf_counter()
     by_angle, failed = {}, 0
     cache = {}
-    for f in sorted(cdir.glob("fig1_*.yaml")):
-        cases = cfg.load_cases(f, args.set)
+    for cases in all_cases:
 
         def progress(case, sol):
             print(f"  {case['name']}/{case['id']}: {sol.outcome}"
@@ -52,10 +68,8 @@ def _cmd_figures(args) -> int:
     print("wrote", figures.figure1(by_angle, out / "fig1_U_vs_H.png"))
     print("wrote", figures.figure2(by_angle, out / "fig2_nu_profiles.png"))
     from . import heap_figures
-    heap_file = cdir / "heap_fig3.yaml"
     kw = {}
-    if heap_file.exists():         # the material and walls of the shipped heap scene
-        hc = cfg.load_cases(heap_file)[0]
+    if hc is not None:             # the material and walls of the shipped heap scene
         kw = {"mu_w": hc["sidewall_friction"], "alpha": hc["yield_ratio"],
               "restitution": hc["restitution"], "chain_constant": hc["chain_constant"]}
     r3 = heap_figures.figure3(out, **kw)
@@ -66,7 +80,7 @@ def _cmd_figures(args) -> int:
     print("wrote", rr.path)
     print(f"figures done in {time.perf_counter() - t0:.1f} s; {failed} incline case(s) not converged "
           "(not plotted)")
-    return 0
+    return 1 if failed else 0
 
 
 def _cmd_sweep(args) -> int:
@@ -86,10 +100,7 @@ def _cmd_sweep(args) -> int:
         executor = Client(args.dask).get_executor()
     try:
         res = run_sweep(args.sweep, args.output, workers=args.workers, retry_failed=args.retry_failed,
-                        plot=args.plots, executor=executor)
-    except cfg.CaseError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+                        plot=args.plots, executor=executor, max_cases=args.max_cases)
     except KeyboardInterrupt:
         print("interrupted: finished cases are kept; run the same command again to resume", file=sys.stderr)
         return 130
@@ -100,26 +111,42 @@ def _cmd_sweep(args) -> int:
 
 def _cmd_jacobian(args) -> int:
     from .jacobian import run_jacobian
-    try:
-        rep = run_jacobian(args.case, args.output, overrides=args.set, at=args.at, dense_limit=args.dense_limit)
-    except cfg.CaseError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    rep = run_jacobian(args.case, args.output, overrides=args.set, at=args.at, dense_limit=args.dense_limit)
     return 0 if rep.get("ok", True) else 1
 
 
 def _cmd_fit(args) -> int:
     from .fit import run_fit_file
+    return run_fit_file(args.spec, args.output, args.set)
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: a whole number of at least 1."""
     try:
-        return run_fit_file(args.spec, args.output, args.set)
-    except cfg.CaseError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number (allowed: 1 or more)") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{v} is not allowed: give 1 or more")
+    return v
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with errors in this tool's one-line form (exit 2)."""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        self.exit(2, f"error: {self.prog}: {message}\n")
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="kinetic-bvp", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+    p = _Parser(prog="kinetic-bvp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true", help="show the traceback of an internal error")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="solve every case of a YAML case file")
     r.add_argument("case", help="case file (YAML)")
     r.add_argument("-o", "--output", required=True, help="output folder")
@@ -135,7 +162,9 @@ def main(argv=None) -> int:
     w = sub.add_parser("sweep", help="run a parameter sweep (YAML sweep spec), resumable, in parallel")
     w.add_argument("sweep", help="sweep spec (YAML): base, vary, mode (see docs/sweeps.md)")
     w.add_argument("-o", "--output", required=True, help="output folder (cases/<hash>/, results.csv)")
-    w.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    w.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    w.add_argument("--max-cases", type=_positive_int, default=10000,
+                   help="refuse a sweep that would create more cases than this (default 10000)")
     w.add_argument("--retry-failed", action="store_true", help="re-run cases that failed in an earlier run")
     w.add_argument("--plots", action="store_true", help="write profiles.png for every converged case")
     w.add_argument("--dask", metavar="ADDRESS", help="run the tasks on a Dask cluster (scheduler address, "
@@ -148,7 +177,7 @@ def main(argv=None) -> int:
     j.add_argument("--at", choices=("both", "solution", "guess"), default="both",
                    help="where to evaluate the Jacobian (default both)")
     j.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a case key")
-    j.add_argument("--dense-limit", type=int, default=6000,
+    j.add_argument("--dense-limit", type=_positive_int, default=6000,
                    help="numpy.linalg.cond on the dense matrix up to this size, else a sparse 1-norm "
                         "estimate (default 6000; the dense SVD of n = 4800 takes ~1 min)")
     j.set_defaults(func=_cmd_jacobian)
@@ -160,7 +189,29 @@ def main(argv=None) -> int:
                     help="override a key of the fit file (dotted keys: free.chain_constant.bounds=[0.1,1])")
     ft.set_defaults(func=_cmd_fit)
     args = p.parse_args(argv)
-    return args.func(args)
+    if args.debug:
+        os.environ["KINETIC_BVP_DEBUG"] = "1"       # seen by sweep workers too
+    try:
+        return args.func(args)
+    except (cfg.CaseError, kio.OutputError) as err:
+        if args.debug:
+            raise
+        print(f"error: {_one_line(err)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except OSError as err:          # the disk, not the input: e.g. full, or a file vanished
+        if args.debug:
+            raise
+        print(f"error: {_one_line(err)} (rerun with --debug for the traceback)", file=sys.stderr)
+        return 1
+    except Exception as err:  # noqa: BLE001 - a bug: one line, the traceback only with --debug
+        if args.debug:
+            raise
+        print(f"error: internal error: {type(err).__name__}: {_one_line(err)} (rerun with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -15,8 +15,16 @@ A case file is YAML.  The ``scene`` key chooses what is assembled:
   Keys: ``inclination_deg`` (number or list), ``width_over_d``,
   ``sidewall_friction``, ``yield_ratio``, ``restitution``, ``chain_constant``.
 
-Errors are :class:`CaseError` (a ``ValueError``) and name the key, the value
-and the allowed range; an unknown key names the closest valid key.
+Errors are :class:`CaseError` (a ``ValueError``) and name the file, the key,
+the value and the allowed range; an unknown key names the closest valid key.
+
+Reading is bounded (:func:`read_yaml_file`, :class:`_Loader`): a file of at most
+:data:`MAX_FILE_BYTES`, UTF-8, YAML without duplicate keys, with at most
+:data:`MAX_ALIASES` aliases, :data:`MAX_NODES` nodes once aliases are expanded and
+nesting :data:`MAX_DEPTH` deep, all checked before anything is expanded.  Free-text
+keys (``name``, ``description``) must be strings; ``name`` becomes a folder and
+obeys :data:`kinetic_bvp.io.PATH_PART_RULE` (the default name, a file's stem, is
+sanitised instead).  Booleans must be YAML booleans (``true``/``false``).
 """
 from __future__ import annotations
 
@@ -29,6 +37,7 @@ from pathlib import Path
 
 import yaml
 
+from . import io as kio
 from . import model as mdl
 from .constitutive import effective_restitution
 
@@ -57,7 +66,9 @@ HEAP_KEYS = {
     "restitution": (0.60, 0.0, 1.0, True, True, "effective coefficient of restitution e"),
     "chain_constant": (0.50, 0.0, 10.0, True, False, "chain-length constant c"),
 }
-COMMON_KEYS = {"scene", "name", "description", "model", "numerics", "figure"}
+COMMON_KEYS = {"scene", "name", "description", "model", "numerics"}
+MAX_DESCRIPTION = 10000         # characters of the free-text description
+MAX_LIST_CASES = 10000          # entries of a hold-up (or heap inclination) list
 
 MODEL_RANGES = {
     "branch_width": (0.0, 0.1), "chain_width": (0.0, 1.0),
@@ -78,15 +89,18 @@ NUMERICS_CHOICES = {"scheme": ("radau", "legendre"), "transformed": (True, False
 
 
 def _suggest(key, valid):
+    if not isinstance(key, str):
+        return f"; keys are names (a {type(key).__name__} is not); valid keys: {', '.join(sorted(valid))}"
     close = difflib.get_close_matches(key, sorted(valid), n=1, cutoff=0.5)
     return f"; did you mean '{close[0]}'?" if close else f"; valid keys: {', '.join(sorted(valid))}"
 
 
-_PI_EXPR = re.compile(r"^\s*([0-9.]*)\s*\*?\s*pi\s*(/\s*([0-9.]+))?\s*$")
+_NUM = r"(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?"
+_PI_EXPR = re.compile(rf"^\s*(?:({_NUM})\s*\*?\s*)?pi\s*(?:/\s*({_NUM}))?\s*$")
 
 
 def parse_angle(key, value):
-    """A number, or an expression 'pi', 'pi/3', '2*pi/5' (radians)."""
+    """A number, or an expression 'pi', 'pi/3', '2*pi/5', '0.5pi' (radians)."""
     if isinstance(value, bool):
         raise CaseError(f"{key} = {value!r} is not a number")
     if isinstance(value, (int, float)):
@@ -95,13 +109,16 @@ def parse_angle(key, value):
         m = _PI_EXPR.match(value)
         if m:
             num = float(m.group(1)) if m.group(1) else 1.0
-            den = float(m.group(3)) if m.group(3) else 1.0
-            return num * math.pi / den
-        try:
+            den = float(m.group(2)) if m.group(2) else 1.0
+            if den == 0.0:
+                raise CaseError(f"{key} = {value!r} divides by zero: give a number or an expression like 'pi/3'")
+            out = num * math.pi / den
+            if not math.isfinite(out):
+                raise CaseError(f"{key} = {value!r} is not a finite angle")
+            return out
+        if re.fullmatch(rf"\s*[-+]?{_NUM}\s*", value):
             return float(value)
-        except ValueError:
-            pass
-    raise CaseError(f"{key} = {value!r} is not a number or an expression like 'pi/3'")
+    raise CaseError(f"{key} = {value!r} is not a number or an expression like 'pi/3', '2*pi/5'")
 
 
 def _check_range(key, value, spec):
@@ -123,6 +140,9 @@ def _check_block(block_name, block, ranges, choices, valid_names, integers=()):
     for k, v in block.items():
         if k not in valid_names:
             raise CaseError(f"unknown key '{block_name}.{k}'" + _suggest(k, valid_names))
+        if k in ranges and not (isinstance(v, bool) or not isinstance(v, (int, float))) and not math.isfinite(v):
+            lo, hi = ranges[k]
+            raise CaseError(f"{block_name}.{k} = {v!r} must be a finite number: allowed [{lo:g}, {hi:g}]")
         if k in ranges:
             lo, hi = ranges[k]
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -131,14 +151,106 @@ def _check_block(block_name, block, ranges, choices, valid_names, integers=()):
                 raise CaseError(f"{block_name}.{k} = {v!r} is out of range: allowed [{lo:g}, {hi:g}]")
         if k in integers and (isinstance(v, bool) or not isinstance(v, int)):
             raise CaseError(f"{block_name}.{k} = {v!r} must be a whole number")
-        if k in choices and v not in choices[k]:
-            raise CaseError(f"{block_name}.{k} = {v!r} is not allowed: choose one of {list(choices[k])}")
+        if k in choices and not _is_choice(v, choices[k]):
+            allowed = ", ".join(repr(c).lower() if isinstance(c, bool) else repr(c) for c in choices[k])
+            raise CaseError(f"{block_name}.{k} = {v!r} is not allowed: choose one of {allowed}")
     return dict(block)
 
 
+def _is_choice(value, allowed) -> bool:
+    """``value`` is one of ``allowed`` with the same type (1 is not True, 0.0 is not False)."""
+    return any(type(value) is type(c) and value == c for c in allowed)
+
+
+MAX_FILE_BYTES = 1_000_000     # a case, sweep or fit file
+MAX_ALIASES = 100              # YAML aliases (*name) in one document
+MAX_NODES = 100_000            # nodes of a document with its aliases expanded
+MAX_DEPTH = 50                 # nesting of sequences and mappings
+
+
+class YAMLLimitError(yaml.YAMLError):
+    """A YAML document beyond the documented limits, or with a duplicate key."""
+
+
 class _Loader(yaml.SafeLoader):
-    """YAML's safe loader that also reads 1e-3 and 5E+2 as numbers (YAML 1.2; PyYAML's
-    1.1 resolver wants a dot and a signed exponent, 1.0e-3, and reads 1e-3 as a string)."""
+    """YAML's safe loader, bounded and strict.
+
+    * reads 1e-3 and 5E+2 as numbers (YAML 1.2; PyYAML's 1.1 resolver wants a dot and
+      a signed exponent, 1.0e-3, and reads 1e-3 as a string);
+    * refuses a duplicate key in a mapping (YAML says keys are unique; PyYAML keeps the last);
+    * refuses more than :data:`MAX_ALIASES` aliases, nesting deeper than :data:`MAX_DEPTH`,
+      and a document of more than :data:`MAX_NODES` nodes once its aliases are expanded,
+      counted on the composed node graph before any Python object is built (an alias
+      "bomb" of a few hundred bytes would otherwise expand to gigabytes when written out).
+    """
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._aliases = 0
+        self._depth = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_ALIASES:
+                ev = self.peek_event()
+                raise YAMLLimitError(f"more than {MAX_ALIASES} aliases (*name) at line {ev.start_mark.line + 1}: "
+                                     "aliases are limited to keep the expanded document small")
+            return super().compose_node(parent, index)
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                ev = self.peek_event()
+                raise YAMLLimitError(f"nesting deeper than {MAX_DEPTH} levels at line {ev.start_mark.line + 1}")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def get_single_node(self):
+        node = super().get_single_node()
+        if node is not None and self._aliases:
+            _check_expanded_size(node)
+        return node
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    hash(key)
+                except TypeError:
+                    continue              # reported by the base constructor ("unhashable key")
+                if key in seen:
+                    raise YAMLLimitError(f"duplicate key {key!r} at line {key_node.start_mark.line + 1} (first at "
+                                         f"line {seen[key] + 1}): each key may appear once")
+                seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
+def _check_expanded_size(root):
+    """Count the nodes of the document with every alias expanded (memoised: O(nodes))."""
+    memo = {}
+
+    def size(node):
+        k = id(node)
+        if k in memo:
+            return memo[k]
+        memo[k] = 1                      # a cycle (recursive alias) counts once, then is refused below
+        if isinstance(node, yaml.SequenceNode):
+            n = 1 + sum(size(c) for c in node.value)
+        elif isinstance(node, yaml.MappingNode):
+            n = 1 + sum(size(a) + size(b) for a, b in node.value)
+        else:
+            n = 1
+        memo[k] = n
+        if n > MAX_NODES:
+            raise YAMLLimitError(f"the document expands to more than {MAX_NODES} nodes through its aliases "
+                                 f"(at line {node.start_mark.line + 1})")
+        return n
+    size(root)
 
 
 _Loader.add_implicit_resolver(
@@ -152,21 +264,59 @@ _Loader.add_implicit_resolver(
 
 
 def yaml_load(text: str):
-    """Parse YAML text with :class:`_Loader`."""
+    """Parse YAML text with :class:`_Loader` (bounded, no duplicate keys)."""
     return yaml.load(text, Loader=_Loader)
 
 
-def load_yaml(path) -> dict:
-    path = Path(path)
-    if not path.exists():
-        raise CaseError(f"case file {path} does not exist")
+def yaml_error_text(err: Exception) -> str:
+    """A YAML error as one line: what is wrong and where."""
+    if isinstance(err, YAMLLimitError):
+        return str(err)
+    problem = getattr(err, "problem", None) or str(err)
+    mark = getattr(err, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    ctx = getattr(err, "context", None)
+    text = f"{problem}{where}" + (f" ({ctx})" if ctx else "")
+    return " ".join(text.split())
+
+
+def read_yaml_file(path, what: str = "case file"):
+    """Read and parse a YAML file; every way it can fail is a one-line :class:`CaseError`
+    naming the file: missing, a folder, too large, unreadable, not UTF-8, not valid YAML,
+    beyond the limits of :class:`_Loader`."""
+    p = Path(path)
     try:
-        data = yaml_load(path.read_text())
+        if not p.exists():
+            raise CaseError(f"{what} {path} does not exist")
+        if p.is_dir():
+            raise CaseError(f"{what} {path} is a folder; give a YAML file")
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise CaseError(f"{what} {path} has {size} bytes: at most {MAX_FILE_BYTES} are read")
+        raw = p.read_bytes()
+    except OSError as err:
+        raise CaseError(f"{what} {path} cannot be read: {err.strerror or err}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise CaseError(f"{what} {path} is not UTF-8 text (byte {err.start}: {raw[err.start:err.start + 1]!r}); "
+                        "save it as UTF-8") from None
+    if "\x00" in text:
+        raise CaseError(f"{what} {path} is not a text file (it holds NUL bytes)")
+    try:
+        return yaml_load(text)
     except yaml.YAMLError as err:
-        raise CaseError(f"{path}: not valid YAML: {err}") from None
+        raise CaseError(f"{what} {path}: not valid YAML: {yaml_error_text(err)}") from None
+
+
+def load_yaml(path, what: str = "case file") -> dict:
+    """A case (or fit) file as a mapping; its ``name`` defaults to the file's stem, sanitised
+    to :data:`kinetic_bvp.io.PATH_PART_RULE`."""
+    data = read_yaml_file(path, what)
     if not isinstance(data, dict):
-        raise CaseError(f"{path}: a case file is a mapping of keys to values")
-    data.setdefault("name", path.stem)
+        raise CaseError(f"{what} {path}: a {what} is a mapping of keys to values, not "
+                        f"{'an empty file' if data is None else 'a ' + type(data).__name__}")
+    data.setdefault("name", kio.sanitise_path_part(Path(path).stem))
     return data
 
 
@@ -174,7 +324,7 @@ def _coerce(value: str):
     """Value of a --set override: parsed as YAML (numbers, lists, booleans), else the string."""
     try:
         return yaml_load(value)
-    except yaml.YAMLError:
+    except (yaml.YAMLError, RecursionError):
         return value
 
 
@@ -182,38 +332,52 @@ def apply_overrides(case: dict, overrides) -> dict:
     """Apply ``key=value`` overrides (dotted keys reach into blocks: ``numerics.intervals=120``)."""
     case = copy.deepcopy(case)
     for item in overrides or ():
+        if not isinstance(item, str):
+            raise CaseError(f"--set expects key=value text, got {item!r}")
+        try:
+            item.encode("utf-8")
+        except UnicodeEncodeError:
+            raise CaseError(f"--set {ascii(item)}: not UTF-8 text") from None
         if "=" not in item:
             raise CaseError(f"--set expects key=value, got {item!r}")
         key, value = item.split("=", 1)
         key = key.strip()
-        target = case
         parts = key.split(".")
+        if not all(parts):
+            raise CaseError(f"--set {item!r}: the key {key!r} is empty or has an empty part; "
+                            "use key=value or block.key=value")
+        target = case
         for part in parts[:-1]:
-            target = target.setdefault(part, {})
+            if target.get(part) is None:           # absent, or an empty block in the file (numerics:)
+                target[part] = {}
+            target = target[part]
             if not isinstance(target, dict):
-                raise CaseError(f"--set {key}: '{part}' is not a block")
+                raise CaseError(f"--set {key}: '{part}' is not a block (it holds {target!r})")
         target[parts[-1]] = _coerce(value)
     return case
 
 
 def resolve(case: dict) -> list[dict]:
     """Validate a case and expand it into fully resolved single cases (defaults filled in)."""
+    if not isinstance(case, dict):
+        raise CaseError(f"a case is a mapping of keys to values, not {type(case).__name__}")
     case = copy.deepcopy(case)
     scene = case.get("scene", "incline")
-    if scene not in ("incline", "heap"):
+    if not isinstance(scene, str) or scene not in ("incline", "heap"):
         raise CaseError(f"scene = {scene!r} is not allowed: choose 'incline' or 'heap'")
     keys = INCLINE_KEYS if scene == "incline" else HEAP_KEYS
     valid = set(keys) | COMMON_KEYS
     for k in case:
         if k not in valid:
-            raise CaseError(f"unknown key '{k}' for a {scene} case" + _suggest(k, valid))
+            article = "an" if scene == "incline" else "a"
+            raise CaseError(f"unknown key '{k}' for {article} {scene} case" + _suggest(k, valid))
     if scene == "heap":
         for k in ("model", "numerics"):
             if k in case:
                 raise CaseError(f"'{k}' is not used by a heap case (the algebraic theory has no BVP)")
-    out = {"scene": scene, "name": str(case.get("name", "case"))}
+    out = {"scene": scene, "name": kio.check_path_part("name", case.get("name", "case"))}
     if "description" in case:
-        out["description"] = case["description"]
+        out["description"] = check_free_text("description", case["description"])
     list_key = "holdup" if scene == "incline" else "inclination_deg"
     for k, spec in keys.items():
         default = spec[0]
@@ -230,6 +394,9 @@ def resolve(case: dict) -> list[dict]:
         if k == list_key and isinstance(v, list):
             if not v:
                 raise CaseError(f"{k} is an empty list")
+            if len(v) > MAX_LIST_CASES:
+                raise CaseError(f"{k} lists {len(v)} values: at most {MAX_LIST_CASES} cases per file "
+                                "(use a sweep for more)")
             for x in v:
                 _check_range(k, x, spec)
         else:
@@ -256,9 +423,11 @@ def resolve(case: dict) -> list[dict]:
         numerics = _check_block("numerics", case.get("numerics"), NUMERICS_RANGES, NUMERICS_CHOICES, nnames,
                                 NUMERICS_INTEGERS)
         opts = mdl.ModelOptions(**model)
+        num = Numerics(**numerics)
+        _check_cross_keys(opts, num)
         _check_blend(opts, out["restitution"])
         out["model"] = opts.as_dict()
-        out["numerics"] = Numerics(**numerics).__dict__.copy()
+        out["numerics"] = num.__dict__.copy()
     values = out[list_key] if isinstance(out[list_key], list) else [out[list_key]]
     cases = []
     for v in values:
@@ -267,6 +436,40 @@ def resolve(case: dict) -> list[dict]:
         c["id"] = f"{list_key}_{float(v):g}"
         cases.append(c)
     return cases
+
+
+def check_free_text(key, value, limit: int = MAX_DESCRIPTION) -> str:
+    """A free-text key (``description``): a string of printable text, at most ``limit`` characters."""
+    if not isinstance(value, str):
+        raise CaseError(f"{key} = {_short(value)} must be text (a string), not a {type(value).__name__}; "
+                        "quote it if YAML reads it as something else")
+    if len(value) > limit:
+        raise CaseError(f"{key} has {len(value)} characters: at most {limit}")
+    if any(ord(ch) < 32 and ch not in "\t\n\r" for ch in value):
+        raise CaseError(f"{key} = {_short(value)} holds control characters")
+    return value
+
+
+def _short(value, n: int = 60) -> str:
+    r = repr(value)
+    return r if len(r) <= n else r[:n - 3] + "..."
+
+
+def _check_cross_keys(opts, num):
+    """Constraints between keys, each with its own message."""
+    if not opts.nu_switch < opts.nu_singular:
+        raise CaseError(f"model.nu_switch = {opts.nu_switch:g} must be below model.nu_singular = "
+                        f"{opts.nu_singular:g}: the dense branch lies between the switch and the singularity "
+                        "(0.49 and 0.60 in the paper)")
+    edge = opts.nu_switch + 3 * opts.branch_width
+    if opts.branch_width > 0 and edge >= opts.nu_singular:
+        raise CaseError(f"model.branch_width = {opts.branch_width:g} is too wide: the blend around "
+                        f"model.nu_switch = {opts.nu_switch:g} reaches nu = {edge:.3g} (3 widths), at or beyond "
+                        f"model.nu_singular = {opts.nu_singular:g}; allowed below "
+                        f"{(opts.nu_singular - opts.nu_switch) / 3:.3g}")
+    if num.intervals > num.max_intervals:
+        raise CaseError(f"numerics.intervals = {num.intervals} exceeds numerics.max_intervals = "
+                        f"{num.max_intervals}: the initial mesh must fit under the refinement cap")
 
 
 def _no_steady_solution(scene, key, value):
@@ -292,7 +495,7 @@ def _check_blend(opts: mdl.ModelOptions, e: float):
                         "consistent blend differentiates p/T, which jumps at nu = 0.49")
     nu = np.linspace(opts.nu_switch - 6 * opts.branch_width, opts.nu_switch + 6 * opts.branch_width, 801)
     m = mdl.material_functions(nu, np.ones_like(nu), np.ones_like(nu), e, 0.5, opts)
-    if np.min(m.dphi_dnu) <= 0:
+    if not np.all(np.isfinite(m.dphi_dnu)) or np.min(m.dphi_dnu) <= 0:
         w = opts.branch_width
         raise CaseError(f"model.branch_width = {w:g} is too small for the consistent blend at restitution "
                         f"{e:g}: p/T then decreases with nu near {opts.nu_switch} (p/T jumps down across the "
@@ -300,8 +503,25 @@ def _check_blend(opts: mdl.ModelOptions, e: float):
 
 
 def load_cases(path, overrides=()) -> list[dict]:
-    """Read, override, validate and expand a case file."""
-    return resolve(apply_overrides(load_yaml(path), overrides))
+    """Read, override, validate and expand a case file (errors name the file)."""
+    with in_file(path):
+        return resolve(apply_overrides(load_yaml(path), overrides))
+
+
+class in_file:
+    """Context manager: a :class:`CaseError` raised inside names ``path`` (once)."""
+
+    def __init__(self, path, what: str = ""):
+        self.prefix = f"{what + ' ' if what else ''}{path}: "
+        self.path = str(path)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, err, tb):
+        if isinstance(err, CaseError) and self.path not in str(err):
+            raise CaseError(self.prefix + str(err)) from None
+        return False
 
 
 def theta_of(case: dict):

@@ -84,6 +84,37 @@ def dense_core_max_inclination_deg(restitution, chain_constant, options: mdl.Mod
     return math.degrees(math.atan(float(rh.stress_ratio_core(restitution, chain_constant, G))))
 
 
+def homogeneous_max_inclination_deg(restitution, chain_constant, options: mdl.ModelOptions | None = None,
+                                    n: int = 400) -> float:
+    """Steepest inclination (deg) at which a homogeneous steady shear can balance its energy locally.
+
+    For homogeneous shearing at volume fraction nu, production S u' equals dissipation Gamma
+    (eq. 33 with Q' = 0) where S/p = (mu Gamma)^1/2 / p, with mu, Gamma, p of the model's
+    blended constitutive relations (eqs 2-11, 15-17); T scales out.  The chain length of the
+    dense branch depends on S/p itself (eq. 17), so the ratio is found by fixed-point
+    iteration at each nu.  The maximum over nu in (0, nu_singular) bounds tan(theta): above
+    it a steady flow would have to export fluctuation energy at every depth.  For the paper's
+    material it is reached in the dilute limit, 34.8 deg, where the existence map sees the depth
+    of the dilute flows diverge.  Not a proof of non-existence (the boundaries can take up
+    energy), so it is reported as an expectation.
+    """
+    opts = options or mdl.ModelOptions()
+    nu = np.linspace(1e-4, opts.nu_singular - 1e-3, n)
+    one = np.ones_like(nu)
+    ratio = 0.5 * one
+    for _ in range(60):
+        m = mdl.material_functions(nu, one, ratio * mdl.material_functions(nu, one, one, restitution,
+                                                                          chain_constant, opts).p,
+                                   restitution, chain_constant, opts)
+        new = np.sqrt(m.mu * m.gamma) / m.p
+        if np.max(np.abs(new - ratio)) < 1e-10:
+            ratio = new
+            break
+        ratio = 0.5 * (ratio + new)
+    r = ratio[np.isfinite(ratio)]
+    return math.degrees(math.atan(float(r.max()))) if r.size else math.nan
+
+
 def expectation(theta, options: mdl.ModelOptions | None = None) -> dict:
     """The a-priori physical expectation for a case (no solve): the dense-core volume fraction
     of eq. (26) at S/p = tan(theta), the steepest slope a dense core can balance
@@ -111,8 +142,11 @@ def expectation(theta, options: mdl.ModelOptions | None = None) -> dict:
                 f"balance slopes up to {th_max:.1f} deg for e = {e:g}, c = {c:g}), so what is missing is a solution "
                 "that meets the base and top conditions: the dense branch may have ended at a fold (its base "
                 "loosening), or the solver did not reach it")
-    return {"nu_core": nu_c, "dense_core_max_inclination_deg": th_max, "dense_core_possible": possible,
-            "text": text}
+    out = {"nu_core": nu_c, "dense_core_max_inclination_deg": th_max, "dense_core_possible": possible,
+           "text": text}
+    if not possible:
+        out["homogeneous_max_inclination_deg"] = homogeneous_max_inclination_deg(e, c, opts)
+    return out
 
 
 # ---------------------------------------------------------------------------

@@ -222,7 +222,9 @@ def resolve_fit_spec(data: dict) -> FitSpec:
         if k in base_in:
             raise cfg.CaseError(f"base.{k} is not allowed: the inclination and the depth or hold-up come "
                                 "from the data points, and a fit is of the incline scene")
-    base = cfg.resolve(dict(base_in, scene="incline", name=str(data.get("name", "fit")),
+    if "description" in data:
+        cfg.check_free_text("description", data["description"])
+    base = cfg.resolve(dict(base_in, scene="incline", name=data.get("name", "fit"),
                             inclination_deg=25.0, holdup=1.0))[0]
     for k in ("inclination_deg", "holdup", "id"):
         base.pop(k, None)
@@ -388,7 +390,8 @@ def _pouliquen_points(block) -> list:
 
 def load_fit_spec(path, overrides=()) -> FitSpec:
     """Read a fit file, apply ``key=value`` overrides (dotted keys reach into blocks), validate."""
-    return resolve_fit_spec(cfg.apply_overrides(cfg.load_yaml(path), overrides))
+    with cfg.in_file(path, "fit file"):
+        return resolve_fit_spec(cfg.apply_overrides(cfg.load_yaml(path, "fit file"), overrides))
 
 
 # ---------------------------------------------------------------------------
@@ -1319,6 +1322,7 @@ def report_text(result: dict) -> str:
 def run_fit_file(path, outdir, overrides=(), echo=print) -> int:
     """``kinetic-bvp fit``: exit status 0 (converged, or at a bound: said so), 1 (failed)."""
     spec = load_fit_spec(path, overrides)
+    io.prepare_output_dir(outdir)
     res = run_fit(spec, outdir, echo=echo)
     echo(report_text(res))
     echo(f"wrote {Path(outdir) / 'fit.json'}, points.csv, fit.png")

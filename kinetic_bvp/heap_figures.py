@@ -8,16 +8,15 @@
   (28), parametrised by G, with the mu(I) law of Jop, Forterre & Pouliquen (2006)
   and the points where the chain length (24) reaches given lengths.
 
-Both write a PNG atomically (temporary file in the target folder, then
-``os.replace``) and return ``FigureResult(path, rows)``, rows being the plotted
+Both write a PNG atomically (:mod:`kinetic_bvp.io`) and return ``FigureResult(path, rows)``, rows being the plotted
 numbers as a list of dicts (one CSV row each; see :func:`write_rows_csv`).
 """
 from __future__ import annotations
 
 import csv
+import io as _io
 import math
-import os
-import tempfile
+from pathlib import Path
 from typing import NamedTuple
 
 import matplotlib
@@ -27,6 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import heap  # noqa: E402
+from . import io  # noqa: E402
 from . import rheology as rh  # noqa: E402
 from .constitutive import NU_SWITCH, NU_SINGULAR, radial_G_torquato  # noqa: E402
 
@@ -38,28 +38,10 @@ class FigureResult(NamedTuple):
     rows: list
 
 
-def _temp_in(path):
-    """A temporary file next to ``path`` (same folder, so os.replace is atomic), mode 0666 & ~umask."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    return fd, tmp
-
-
 def _save_atomic(fig, path):
-    fd, tmp = _temp_in(path)
+    """The figure as a PNG, atomically (:func:`kinetic_bvp.io.atomic_savefig`), then closed."""
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=150)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+        io.atomic_savefig(fig, path, dpi=150)
     finally:
         plt.close(fig)
     return path
@@ -67,17 +49,11 @@ def _save_atomic(fig, path):
 
 def write_rows_csv(rows, path):
     """Write a list of dicts as CSV, atomically (keys of the first row as header)."""
-    fd, tmp = _temp_in(path)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    buf = _io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\r\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    io.atomic_write_text(path, buf.getvalue())
     return path
 
 
@@ -164,7 +140,7 @@ def figure3(outdir, widths=None, filename="fig3_heap_flow_rate.png", **kwargs) -
     ax_h.set_title(rf"Flow depth: model vs $\tan\theta = \mu_s + \mu_w h/W$ "
                    rf"($\mu_s$ = tan 20.9$^\circ$, $\mu_w$ = {mu_w})", fontsize=9)
     ax_h.legend(fontsize=7, loc="lower right")
-    path = _save_atomic(fig, os.path.join(os.fspath(outdir), filename))
+    path = str(_save_atomic(fig, Path(outdir) / filename))
     return FigureResult(path, rows)
 
 
@@ -238,5 +214,5 @@ def rheology_figure(outdir, chain_lengths=(20.0, 40.0), filename="rheology_mu_I.
         ax.set_xlabel(r"$I = d u' / (p/\rho)^{1/2}$")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    path = _save_atomic(fig, os.path.join(os.fspath(outdir), filename))
+    path = str(_save_atomic(fig, Path(outdir) / filename))
     return FigureResult(path, rows)

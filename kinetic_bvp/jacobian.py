@@ -411,9 +411,8 @@ def summary_text(rep: dict) -> str:
 def run_jacobian(case_path, outdir, overrides=(), at: str = "both", echo=print,
                  dense_limit: int = DENSE_LIMIT) -> dict:
     """The ``kinetic-bvp jacobian`` command: reports, spy plots, residual figure, jacobian.json."""
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     case = _first_case(case_path, overrides)
+    outdir = io.prepare_output_dir(outdir)
     from . import runner
     solver = runner.solver_for(case)
     where = ("guess", "solution") if at == "both" else (at,)

@@ -75,8 +75,8 @@ def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=N
                 try:
                     sol = sv.solve(cfg.theta_of(case), warm=start, cold_fallback=warm is None)
                 except Exception as err:  # one case's crash must not lose the others
-                    sol = Solution.failure(cfg.theta_of(case), sv, "solver_error",
-                                           f"{type(err).__name__}: {err}", math.nan)
+                    sol = Solution.failure(cfg.theta_of(case), sv, "solver_error", internal_error_text(err),
+                                           math.nan)
                 if sol.converged:
                     warm = sol
                     if first is None:
@@ -88,6 +88,18 @@ def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=N
     return out
 
 
+def internal_error_text(err: BaseException) -> str:
+    """An unexpected exception inside a case as a failure message; with ``--debug``
+    (environment ``KINETIC_BVP_DEBUG=1``, inherited by sweep workers) the traceback is printed."""
+    import os
+    import sys
+    import traceback
+    if os.environ.get("KINETIC_BVP_DEBUG") == "1":
+        traceback.print_exception(type(err), err, err.__traceback__, file=sys.stderr)
+        return f"internal error: {type(err).__name__}: {err}"
+    return f"internal error: {type(err).__name__}: {err} (rerun with --debug for the traceback)"
+
+
 def write_incline_result(case: dict, sol: Solution, outdir: Path, plot: bool = True, folder=None,
                          extra: dict | None = None) -> Path:
     """profile.csv, summary.json (written last) and, if converged and asked for, profiles.png.
@@ -95,7 +107,7 @@ def write_incline_result(case: dict, sol: Solution, outdir: Path, plot: bool = T
     The folder is ``outdir/<name>/<id>`` unless ``folder`` is given; ``extra`` entries are
     added to the summary (the sweep's hash and inputs).
     """
-    d = Path(folder) if folder is not None else Path(outdir) / case["name"] / case["id"]
+    d = Path(folder) if folder is not None else io.confined(outdir, case["name"], case["id"])
     d.mkdir(parents=True, exist_ok=True)
     if sol.fun is not None and sol.converged:
         io.write_csv(d / "profile.csv", PROFILE_COLUMNS, sol.profile_table().tolist())
@@ -122,6 +134,8 @@ def run_heap_case(case: dict) -> dict:
                               chain_constant=case["chain_constant"], on_invalid="report")
     except ValueError as err:
         res = {"outcome": getattr(err, "outcome", "invalid_input"), "message": str(err)}
+    except Exception as err:  # noqa: BLE001 - reported like a failed case, never a traceback
+        res = {"outcome": "solver_error", "message": internal_error_text(err)}
     res = {k: (float(v) if isinstance(v, (np.floating, float)) and math.isfinite(v) else
                (None if isinstance(v, (np.floating, float)) else v)) for k, v in res.items()}
     res["converged"] = res.get("outcome") == "converged"
@@ -153,12 +167,12 @@ def _diagnosis(sol) -> dict:
 def run_file(path, outdir, overrides=(), echo=print) -> int:
     """Run every case of a case file; returns the number of failed cases."""
     cases = cfg.load_cases(path, overrides)
-    outdir = Path(outdir)
+    outdir = io.prepare_output_dir(outdir)
     failures = 0
     if cases[0]["scene"] == "heap":
         for case in cases:
             res = run_heap_case(case)
-            d = outdir / case["name"] / case["id"]
+            d = io.confined(outdir, case["name"], case["id"])
             io.atomic_write_json(d / "summary.json", res)
             ok = res["converged"]
             failures += 0 if ok else 1

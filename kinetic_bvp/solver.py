@@ -68,6 +68,26 @@ class Numerics:
     method: str = "auto"
 
 
+#: Budget (s) of a cold start where eq. (26) rules out a dense core: only shooting for a dilute
+#: flow is tried, and a failure is reported in seconds rather than at numerics.time_limit_s.
+HOPELESS_COLD_START_S = 10.0
+
+
+#: Hold-up of one close-packed (hexagonal) monolayer of spheres, pi/(3 3^1/2) = 0.605 d.  Below it
+#: a continuum flow is not even one particle deep; for the paper's material at 25 deg,
+#: continuation from thicker flows stops (a fold in the hold-up) at about 0.58.  A cold start of a
+#: thinner case gets the short budget :data:`HOPELESS_COLD_START_S`.
+MONOLAYER_HOLDUP = math.pi / (3.0 * math.sqrt(3.0))
+
+
+def thin_flow_text(holdup: float) -> str:
+    """The expectation for a hold-up below :data:`MONOLAYER_HOLDUP`."""
+    return (f"the hold-up {holdup:.3g} d is less than one close-packed monolayer of spheres "
+            f"({MONOLAYER_HOLDUP:.3f} d), so the flow would not be one particle deep and the continuum model "
+            "does not apply; for the paper's material the branch of steady flows followed from thicker flows "
+            "ends near there (continuation stops at a hold-up of about 0.58 at 25 deg)")
+
+
 def path_point(theta_from, theta_to, s: float) -> np.ndarray:
     """The parameters at s in [0, 1] on the continuation path from theta_from to theta_to:
     linear in every parameter but the hold-up, which is interpolated geometrically."""
@@ -535,8 +555,22 @@ class InclineSolver:
         if warm is None:
             tried = []
             fun = None
-            for how, incl, hold in self.anchor_candidates(theta):
+            candidates = self.anchor_candidates(theta)
+            hopeless = self._beyond_dense_core(theta)
+            if hopeless is not None:
+                # eq. (26) rules out a dense core: the dense-flow starts (and their continuation
+                # from the anchor) cannot reach the case, and only a dilute flow could exist; look
+                # for one by shooting, within a short budget, and say what was expected
+                candidates = [c for c in candidates if c[0] == "shoot"]
+                self._deadline = min(self._deadline, t_start + HOPELESS_COLD_START_S)
+            elif float(theta[mdl.PARAMETER_NAMES.index("holdup")]) < MONOLAYER_HOLDUP:
+                hopeless = {"text": thin_flow_text(float(theta[mdl.PARAMETER_NAMES.index("holdup")])),
+                            "thin": True}
+                self._deadline = min(self._deadline, t_start + HOPELESS_COLD_START_S)
+            for how, incl, hold in candidates:
                 if time.perf_counter() > self._deadline:
+                    if hopeless is not None:
+                        return self._hopeless_failure(theta, tried, hopeless, t_start)
                     return Solution.failure(theta, self, "time_limit", self._time_limit_message(
                         "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
                 what = "dense-core guess" if how == "guess" else "shooting"
@@ -544,6 +578,8 @@ class InclineSolver:
                     a = self.anchor(theta, incl, hold, how)
                 except gs.ShootingTimeout:
                     tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}): stopped by the time limit")
+                    if hopeless is not None:
+                        return self._hopeless_failure(theta, tried, hopeless, t_start)
                     return Solution.failure(theta, self, "time_limit", self._time_limit_message(
                         "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
                 if a is None:
@@ -574,6 +610,8 @@ class InclineSolver:
                     break
                 tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}), then continuation: stopped at "
                              f"path parameter {cst.get('reached', 0.0):.3f} ({cst['status']})")
+            if fun is None and hopeless is not None:
+                return self._hopeless_failure(theta, tried, hopeless, t_start)
             if fun is None and time.perf_counter() > self._deadline:
                 # the last start was cut short by the limit: not evidence that none exists
                 return Solution.failure(theta, self, "time_limit", self._time_limit_message(
@@ -596,6 +634,39 @@ class InclineSolver:
                                                    + sol.message)
         sol.wall_time_s = time.perf_counter() - t_start      # verification included
         return sol
+
+    def _beyond_dense_core(self, theta) -> dict | None:
+        """The a-priori expectation (:func:`kinetic_bvp.envelope.expectation`) if it rules out a
+        dense core at this case (eq. 26 with S/p = tan theta gives nu below the switch), else None."""
+        from . import envelope
+        try:
+            ex = envelope.expectation(theta, self.options)
+        except Exception:  # noqa: BLE001 - an expectation that cannot be formed rules nothing out
+            return None
+        return None if ex["dense_core_possible"] else ex
+
+    def _hopeless_failure(self, theta, tried, ex, t_start) -> "Solution":
+        """Failure of a cold start where eq. (26) rules out a dense core: a statement about the
+        model (outcome ``no_start``), given within :data:`HOPELESS_COLD_START_S`."""
+        shots = "; ".join(tried) or "no start was tried"
+        if ex.get("thin"):
+            return Solution.failure(
+                theta, self, "no_start",
+                f"no steady solution found: {ex['text']}. Within the budget of {HOPELESS_COLD_START_S:g} s for such "
+                f"cases no start converged: {shots}.", time.perf_counter() - t_start)
+        homog = ex.get("homogeneous_max_inclination_deg")
+        extra = ""
+        if homog is not None and math.isfinite(homog):
+            P = mdl.unpack_parameters(theta)
+            if math.degrees(float(P["inclination_rad"])) > homog:
+                extra = (f" Beyond {homog:.1f} deg not even a dilute flow can balance its energy locally: at every "
+                         "volume fraction a homogeneous shear at S/p = tan(theta) produces more fluctuation energy "
+                         "than collisions dissipate.")
+        return Solution.failure(
+            theta, self, "no_start",
+            f"no steady solution found: {ex['text']}.{extra} The dense-flow starts were therefore not tried, "
+            f"and shooting for a dilute flow (budget {HOPELESS_COLD_START_S:g} s) found none: {shots}.",
+            time.perf_counter() - t_start)
 
     #: checks that a finer mesh can fix (the others are the algebraic residuals of the solve)
     DISCRETISATION_CHECKS = ("defect", "reintegration", "pressure_balance", "shear_balance", "holdup_balance")

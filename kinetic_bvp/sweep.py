@@ -55,6 +55,7 @@ SUMMARY = "summary.json"
 RESULT_COLUMNS = ("holdup", "inclination_deg", "H_over_d", "U_over_sqrt_gd", "flow_rate", "iterations",
                   "wall_time_s", "outcome", "hash")
 SPEC_KEYS = {"base", "vary", "mode", "name", "description"}
+DEFAULT_MAX_CASES = 10000      # cases one sweep may create (kinetic-bvp sweep --max-cases)
 
 
 # ---------------------------------------------------------------------------
@@ -91,8 +92,15 @@ def _round(v: float) -> float:
     return float(f"{v:.12g}")
 
 
-def expand_values(key: str, spec):
-    """A vary entry: a list, a scalar, or a range {start, stop, num} / {start, stop, step} (stop included)."""
+def _range_number(key, name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise cfg.CaseError(f"vary.{key}.{name} = {value!r} must be a finite number")
+    return float(value)
+
+
+def expand_values(key: str, spec, max_cases: int | None = DEFAULT_MAX_CASES):
+    """A vary entry: a list, a scalar, or a range {start, stop, num} / {start, stop, step} (stop included).
+    A range of more than ``max_cases`` values is refused before it is built."""
     if isinstance(spec, list):
         if not spec:
             raise cfg.CaseError(f"vary.{key} is an empty list")
@@ -100,16 +108,24 @@ def expand_values(key: str, spec):
     if isinstance(spec, dict):
         keys = set(spec)
         if keys == {"start", "stop", "num"}:
-            a, b, n = spec["start"], spec["stop"], spec["num"]
+            a, b = (_range_number(key, k, spec[k]) for k in ("start", "stop"))
+            n = spec["num"]
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
                 raise cfg.CaseError(f"vary.{key}.num = {n!r} must be a positive integer")
+            if max_cases is not None and n > max_cases:
+                raise cfg.CaseError(f"vary.{key}.num = {n} exceeds the cap of {max_cases} cases "
+                                    "(--max-cases raises it)")
             if n == 1:
                 return [_round(float(a))]
             return [_round(a + (b - a) * k / (n - 1)) for k in range(n)]
         if keys == {"start", "stop", "step"}:
-            a, b, s = (float(spec[k]) for k in ("start", "stop", "step"))
+            a, b, s = (_range_number(key, k, spec[k]) for k in ("start", "stop", "step"))
             if not s or (b - a) / s < 0:
                 raise cfg.CaseError(f"vary.{key}: step {s:g} does not lead from {a:g} to {b:g}")
+            count = (b - a) / s + 1
+            if not math.isfinite(count) or (max_cases is not None and count > max_cases + 1):
+                raise cfg.CaseError(f"vary.{key}: step {s:g} from {a:g} to {b:g} gives {count:.3g} values, more "
+                                    f"than the cap of {max_cases} cases (--max-cases raises it)")
             n = int(math.floor((b - a) / s + 1e-6)) + 1
             return [_round(a + k * s) for k in range(n)]
         raise cfg.CaseError(f"vary.{key} = {spec!r}: a range is {{start, stop, num}} or {{start, stop, step}}")
@@ -129,21 +145,22 @@ def load_spec(spec_or_path) -> tuple[dict, dict]:
     base_dir = Path(".")
     if isinstance(spec_or_path, (str, Path)):
         p = Path(spec_or_path)
-        if not p.exists():
-            raise cfg.CaseError(f"sweep file {p} does not exist")
-        try:
-            spec = cfg.yaml_load(p.read_text())
-        except yaml.YAMLError as err:
-            raise cfg.CaseError(f"{p}: not valid YAML: {err}") from None
+        spec = cfg.read_yaml_file(p, what="sweep file")
         base_dir = p.parent
         if not isinstance(spec, dict):
-            raise cfg.CaseError(f"{p}: a sweep file is a mapping with 'base' and 'vary'")
-        spec.setdefault("name", p.stem)
+            raise cfg.CaseError(f"sweep file {p}: a sweep file is a mapping with 'base' and 'vary'")
+        spec.setdefault("name", io.sanitise_path_part(p.stem, "sweep"))
     else:
+        if not isinstance(spec_or_path, dict):
+            raise cfg.CaseError(f"a sweep spec is a mapping with 'base' and 'vary', not {type(spec_or_path).__name__}")
         spec = copy.deepcopy(spec_or_path)
     for k in spec:
         if k not in SPEC_KEYS:
             raise cfg.CaseError(f"unknown sweep key '{k}'" + cfg._suggest(k, SPEC_KEYS))
+    if "name" in spec:
+        io.check_path_part("name", spec["name"])
+    if "description" in spec:
+        cfg.check_free_text("description", spec["description"])
     if "base" not in spec:
         raise cfg.CaseError("a sweep needs 'base': a case file path or an inline case mapping")
     base = spec["base"]
@@ -158,33 +175,55 @@ def load_spec(spec_or_path) -> tuple[dict, dict]:
     else:
         raise cfg.CaseError(f"base = {base!r}: give a case file path or an inline case mapping")
     mode = spec.get("mode", "grid")
-    if mode not in ("grid", "zip"):
+    if not isinstance(mode, str) or mode not in ("grid", "zip"):
         raise cfg.CaseError(f"mode = {mode!r} is not allowed: choose 'grid' (cartesian) or 'zip'")
     vary = spec.get("vary") or {}
     if not isinstance(vary, dict):
-        raise cfg.CaseError("vary must be a mapping of case keys to lists or ranges")
+        raise cfg.CaseError(f"vary = {vary!r} must be a mapping of case keys to lists or ranges")
+    for k in vary:
+        if not isinstance(k, str) or not k:
+            raise cfg.CaseError(f"vary key {k!r} must be a case key (dotted keys reach into blocks)")
     return spec, base
 
 
-def expand(spec_or_path) -> list[SweepCase]:
-    """All resolved cases of a sweep, in order (grid: last key fastest; zip: position by position)."""
+def expand(spec_or_path, max_cases: int | None = DEFAULT_MAX_CASES) -> list[SweepCase]:
+    """All resolved cases of a sweep, in order (grid: last key fastest; zip: position by position).
+
+    A sweep may create at most ``max_cases`` cases (None: no cap); the count is checked
+    before any case is built.  Errors name the sweep file."""
+    with cfg.in_file(spec_or_path if isinstance(spec_or_path, (str, Path)) else "sweep spec"):
+        return _expand(spec_or_path, max_cases)
+
+
+def _expand(spec_or_path, max_cases):
     spec, base = load_spec(spec_or_path)
     vary = spec.get("vary") or {}
     keys = list(vary)
-    values = [expand_values(k, vary[k]) for k in keys]
+    values = [expand_values(k, vary[k], max_cases) for k in keys]
     if spec.get("mode", "grid") == "zip":
         lens = {k: len(v) for k, v in zip(keys, values)}
         if len(set(lens.values())) > 1:
             raise cfg.CaseError(f"mode: zip needs lists of equal length, got {lens}")
         combos = list(zip(*values))
     else:
+        total = math.prod(len(v) for v in values)
+        base_list = base.get("holdup" if base.get("scene", "incline") == "incline" else "inclination_deg")
+        total *= len(base_list) if isinstance(base_list, list) and base_list else 1
+        if max_cases is not None and total > max_cases:
+            raise cfg.CaseError(f"the sweep would create {total} cases: at most {max_cases} "
+                                f"(--max-cases raises the cap)")
         combos = list(itertools.product(*values))
     out: list[SweepCase] = []
     seen = {}
     for combo in combos:
         inputs = dict(zip(keys, combo))
         overrides = [f"{k}={_yaml_value(v)}" for k, v in inputs.items()]
-        for case in cfg.resolve(cfg.apply_overrides(base, overrides)):
+        try:
+            resolved = cfg.resolve(cfg.apply_overrides(base, overrides))
+        except cfg.CaseError as err:
+            where = ", ".join(f"{k}={_short(v)}" for k, v in inputs.items())
+            raise cfg.CaseError(f"{err}" + (f" (in the sweep's case {where})" if where else "")) from None
+        for case in resolved:
             sc = SweepCase(len(out), dict(inputs), case)
             sc.hash = case_hash(case)
             if sc.hash in seen:          # the same case twice (e.g. repeated values): run it once
@@ -195,7 +234,14 @@ def expand(spec_or_path) -> list[SweepCase]:
                 sc.inputs[list_key] = case[list_key]     # the base's list: each entry is a case
             sc.chain = chain_key(case)
             out.append(sc)
+            if max_cases is not None and len(out) > max_cases:
+                raise cfg.CaseError(f"the sweep creates more than {max_cases} cases (--max-cases raises the cap)")
     return out
+
+
+def _short(v, n=40):
+    r = repr(v)
+    return r if len(r) <= n else r[:n - 3] + "..."
 
 
 def chain_key(case: dict) -> str:
@@ -370,15 +416,50 @@ def read_summary(folder: Path):
 
 
 def clean_temp_files(outdir: Path) -> int:
-    """Remove temporary files of io.atomic_write_* left by a killed run (``.NAME.XXXX.tmp``)."""
-    n = 0
-    for p in list(Path(outdir).glob(".*.tmp")) + list(Path(outdir).glob("cases/*/.*.tmp")):
+    """Remove temporary files of io.atomic_write_* left by killed runs (``.NAME.<pid>.XXXX.tmp``
+    of processes that no longer run); in-flight files of live processes are kept."""
+    outdir = Path(outdir)
+    return io.clean_stale_temp_files([outdir, *sorted(p for p in (outdir / "cases").glob("*") if p.is_dir())])
+
+
+LOCK = ".sweep.lock"
+
+
+class FolderLock:
+    """An exclusive lock on a sweep's output folder (``OUTDIR/.sweep.lock``, ``flock``): a second
+    sweep on a folder in use is refused at once with a :class:`kinetic_bvp.config.CaseError`
+    naming the process that holds it.  The lock goes with the process: a killed sweep leaves
+    no stale lock."""
+
+    def __init__(self, outdir: Path):
+        self.path = Path(outdir) / LOCK
+        self.fh = None
+
+    def __enter__(self):
+        import fcntl
+        fh = open(self.path, "a+")
         try:
-            p.unlink()
-            n += 1
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            pass
-    return n
+            fh.seek(0)
+            words = fh.read().split()
+            fh.close()
+            pid = int(words[1]) if len(words) == 2 and words[0] == "pid" and words[1].isdigit() else None
+            who = f"process {pid}" if pid is not None and io._alive(pid) else "another process"
+            raise cfg.CaseError(f"-o {self.path.parent}: the folder is in use by another sweep ({who} holds "
+                                f"{self.path.name}); wait for it to finish or give another folder") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}\n")
+        fh.flush()
+        self.fh = fh
+        return self
+
+    def __exit__(self, *exc):
+        if self.fh is not None:
+            self.fh.close()        # closing releases the lock
+            self.fh = None
+        return False
 
 
 def write_results(outdir: Path, cases: list[SweepCase], rows: dict):
@@ -416,7 +497,19 @@ class SweepResult:
 
 
 def run_sweep(spec_or_path, outdir, workers: int = 1, executor=None, retry_failed: bool = False,
-              plot: bool = False, echo=None, use_tqdm=None, poll_s: float = 0.25) -> SweepResult:
+              plot: bool = False, echo=None, use_tqdm=None, poll_s: float = 0.25,
+              max_cases: int | None = DEFAULT_MAX_CASES) -> SweepResult:
+    """Run a sweep; see the module docstring and :func:`_run_sweep`.  The output folder is
+    locked for the run (:class:`FolderLock`)."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise cfg.CaseError(f"workers = {workers!r} must be a whole number of at least 1")
+    cases = expand(spec_or_path, max_cases=max_cases)
+    outdir = io.prepare_output_dir(outdir)
+    with FolderLock(outdir):
+        return _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_tqdm, poll_s)
+
+
+def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_tqdm, poll_s) -> SweepResult:
     """Run a sweep; see the module docstring.
 
     ``executor``: any object with ``submit(fn, *args)`` returning a
@@ -427,7 +520,6 @@ def run_sweep(spec_or_path, outdir, workers: int = 1, executor=None, retry_faile
     t0 = time.perf_counter()
     echo = echo or (lambda s: print(s, file=sys.stderr, flush=True))
     outdir = Path(outdir)
-    cases = expand(spec_or_path)
     (outdir / "cases").mkdir(parents=True, exist_ok=True)
     removed = clean_temp_files(outdir)
     if removed:
