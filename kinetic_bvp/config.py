@@ -290,10 +290,12 @@ def read_yaml_file(path, what: str = "case file"):
             raise CaseError(f"{what} {path} does not exist")
         if p.is_dir():
             raise CaseError(f"{what} {path} is a folder; give a YAML file")
-        size = p.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise CaseError(f"{what} {path} has {size} bytes: at most {MAX_FILE_BYTES} are read")
-        raw = p.read_bytes()
+        if not p.is_file():
+            raise CaseError(f"{what} {path} is not a regular file (a device, pipe or socket); give a YAML file")
+        with open(p, "rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)      # never more, whatever the size claims
+        if len(raw) > MAX_FILE_BYTES:
+            raise CaseError(f"{what} {path} has more than {MAX_FILE_BYTES} bytes: at most {MAX_FILE_BYTES} are read")
     except OSError as err:
         raise CaseError(f"{what} {path} cannot be read: {err.strerror or err}") from None
     try:
