@@ -42,6 +42,10 @@ def _cmd_figures(args) -> int:
     if not files:
         raise cfg.CaseError(f"--configs {args.configs}: no fig1_*.yaml case files in this folder")
     all_cases = [cfg.load_cases(f, args.set) for f in files]      # every input checked before any solve
+    for f, cases in zip(files, all_cases):
+        if cases[0]["scene"] != "incline":
+            raise cfg.CaseError(f"{f}: scene = {cases[0]['scene']!r}: the Fig. 1 case files (fig1_*.yaml) are "
+                                "incline cases")
     heap_file = cdir / "heap_fig3.yaml"
     hc = cfg.load_cases(heap_file)[0] if heap_file.exists() else None
     out = kio.prepare_output_dir(args.output)
@@ -189,8 +193,20 @@ def main(argv=None) -> int:
                     help="override a key of the fit file (dotted keys: free.chain_constant.bounds=[0.1,1])")
     ft.set_defaults(func=_cmd_fit)
     args = p.parse_args(argv)
+    before = os.environ.get("KINETIC_BVP_DEBUG")
     if args.debug:
-        os.environ["KINETIC_BVP_DEBUG"] = "1"       # seen by sweep workers too
+        os.environ["KINETIC_BVP_DEBUG"] = "1"       # seen by sweep workers too; restored on return
+    try:
+        return _dispatch(args)
+    finally:
+        if before is None:
+            os.environ.pop("KINETIC_BVP_DEBUG", None)
+        else:
+            os.environ["KINETIC_BVP_DEBUG"] = before
+
+
+def _dispatch(args) -> int:
+    """Run the subcommand; map every way it can end to the documented exit status."""
     try:
         return args.func(args)
     except (cfg.CaseError, kio.OutputError) as err:

@@ -71,6 +71,7 @@ import contextlib
 import copy
 import io as _io
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -281,6 +282,7 @@ def resolve_fit_spec(data: dict) -> FitSpec:
             if not isinstance(v, dict):
                 raise cfg.CaseError(f"fit.{k} = {v!r} must be a mapping of IPOPT option names to values")
             v = dict(v)
+            _check_ipopt_options(f"fit.{k}", v)
         elif isinstance(spec[1], tuple):
             if v not in spec[1]:
                 raise cfg.CaseError(f"fit.{k} = {v!r} is not allowed: choose one of {list(spec[1])}")
@@ -298,13 +300,39 @@ def resolve_fit_spec(data: dict) -> FitSpec:
                    raw=copy.deepcopy(data))
 
 
+def _check_ipopt_options(key, options: dict):
+    """IPOPT options are checked by building a one-variable NLP with them (milliseconds): an
+    unknown name or a value of the wrong type is a CaseError naming the option, not a crash
+    in the middle of the fit."""
+    for name, value in options.items():
+        if not isinstance(name, str) or not name:
+            raise cfg.CaseError(f"{key}: option name {name!r} must be an IPOPT option name")
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise cfg.CaseError(f"{key}.{name} = {value!r} must be a number or a string")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise cfg.CaseError(f"{key}.{name} = {value!r} must be finite")
+        x = ca.SX.sym("x")
+        try:
+            with contextlib.redirect_stdout(_io.StringIO()):
+                ca.nlpsol("check", "ipopt", {"x": x, "f": x * x},
+                          {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", f"ipopt.{name}": value})
+        except RuntimeError as err:
+            last = [ln for ln in str(err).splitlines() if ln.strip()]
+            why = re.sub(r"^.*?\.cpp:\d+:\s*", "", last[-1].strip()) if last else "refused by IPOPT"
+            raise cfg.CaseError(f"{key}.{name} = {value!r} is not accepted by IPOPT ({why[:160]})") from None
+
+
 def _points(block) -> tuple[list, str]:
     if not isinstance(block, dict) or not block:
         raise cfg.CaseError("data must give 'points' (a list of measured flows) and/or 'pouliquen' "
                             "(points sampled from Pouliquen's flow rule)")
     _unknown("data.", block, ("points", "pouliquen"))
     points, sources = [], []
-    for j, p in enumerate(block.get("points") or []):
+    raw_points = block.get("points")
+    if raw_points is not None and not isinstance(raw_points, list):
+        raise cfg.CaseError(f"data.points = {raw_points!r} must be a list of measured points (mappings of "
+                            "inclination_deg, H_over_d or holdup, U, U_sigma)")
+    for j, p in enumerate(raw_points or []):
         points.append(_point(p, j))
     if block.get("points"):
         sources.append(f"{len(points)} measured point(s)")

@@ -88,14 +88,15 @@ def prepare_output_dir(path, option: str = "-o") -> Path:
     p = Path(path)
     if str(path) == "":
         raise OutputError(f"{option} is empty: give an output folder")
-    for q in [p, *p.parents]:
-        if q.exists() and not q.is_dir():
-            where = "is" if q == p else f"lies below {q}, which is"
-            raise OutputError(f"{option} {path}: {where} a file, not a folder; give a folder")
     try:
+        for q in [p, *p.parents]:
+            if q.exists() and not q.is_dir():
+                where = "is" if q == p else f"lies below {q}, which is"
+                raise OutputError(f"{option} {path}: {where} a file, not a folder; give a folder")
         p.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise OutputError(f"{option} {path}: cannot create the folder: {err.strerror or err}") from None
+        shown = str(path) if len(str(path)) <= 120 else str(path)[:117] + "..."
+        raise OutputError(f"{option} {shown}: cannot create the folder: {err.strerror or err}") from None
     if not os.access(p, os.W_OK | os.X_OK):
         raise OutputError(f"{option} {path}: the folder is not writable")
     return p

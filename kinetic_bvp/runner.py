@@ -129,9 +129,10 @@ def run_heap_case(case: dict) -> dict:
     """The algebraic heap-flow theory for one resolved heap case; returns its summary."""
     from . import heap
     try:
-        res = heap.solve_heap(case["inclination_deg"], case["width_over_d"], mu_w=case["sidewall_friction"],
-                              alpha=case["yield_ratio"], restitution=case["restitution"],
-                              chain_constant=case["chain_constant"], on_invalid="report")
+        with np.errstate(all="ignore"):     # extreme inputs overflow; the result is checked for finiteness
+            res = heap.solve_heap(case["inclination_deg"], case["width_over_d"], mu_w=case["sidewall_friction"],
+                                  alpha=case["yield_ratio"], restitution=case["restitution"],
+                                  chain_constant=case["chain_constant"], on_invalid="report")
     except ValueError as err:
         res = {"outcome": getattr(err, "outcome", "invalid_input"), "message": str(err)}
     except Exception as err:  # noqa: BLE001 - reported like a failed case, never a traceback

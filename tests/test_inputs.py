@@ -242,7 +242,7 @@ def test_cli_internal_errors_are_one_line_and_debug_shows_the_traceback(tmp_path
     assert err.count("\n") == 1 and "internal error: ZeroDivisionError: planted" in err and "--debug" in err
     with pytest.raises(ZeroDivisionError):
         cli.main(["--debug", "run", str(HEAP), "-o", str(tmp_path)])
-    monkeypatch.delenv("KINETIC_BVP_DEBUG", raising=False)
+    assert "KINETIC_BVP_DEBUG" not in os.environ      # --debug does not outlive the call
 
 
 def test_an_exception_inside_a_heap_case_is_a_failed_case(tmp_path, capsys, monkeypatch):
