@@ -1353,5 +1353,7 @@ def run_fit_file(path, outdir, overrides=(), echo=print) -> int:
     io.prepare_output_dir(outdir)
     res = run_fit(spec, outdir, echo=echo)
     echo(report_text(res))
-    echo(f"wrote {Path(outdir) / 'fit.json'}, points.csv, fit.png")
+    wrote = ["points.csv"] + (["fit.png"] if "figure_error" not in res else [])
+    echo(f"wrote {Path(outdir) / 'fit.json'}, " + ", ".join(wrote)
+         + (f" (no fit.png: {res['figure_error']})" if "figure_error" in res else ""))
     return 0 if res["outcome"] in ("converged", "at_bound") else 1

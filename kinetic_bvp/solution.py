@@ -113,6 +113,7 @@ class Solution:
     def finalize(self):
         """Verify and set ``converged``, ``outcome`` and ``message``."""
         st = self.stats
+        self.converged = False               # a re-finalized solution earns it again
         self.verify()
         tol = self.solver.numerics.verify_tol
         c = self.checks

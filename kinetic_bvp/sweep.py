@@ -279,10 +279,10 @@ def _watch_parent():
 def _row_from_summary(summary: dict, h: str) -> dict:
     row = {k: summary.get(k) for k in RESULT_COLUMNS if k != "hash"}
     case = summary.get("case") or {}
-    if row.get("holdup") is None and "holdup" in case:
-        row["holdup"] = case["holdup"]
-    if row.get("inclination_deg") is None:
-        row["inclination_deg"] = case.get("inclination_deg")
+    # the inputs as given (the summary's inclination went through radians and back: 24.000000000000004)
+    for k in ("holdup", "inclination_deg"):
+        if case.get(k) is not None:
+            row[k] = case[k]
     row["hash"] = h
     return row
 
