@@ -948,7 +948,8 @@ def covariance(r, A, n_params):
            "chi2": float(r @ r)}
     M = A.T @ A
     s = np.linalg.svd(A, compute_uv=False) if A.size else np.array([])
-    cond = float(s[0] / s[-1]) if s.size and s[-1] > 0 else math.inf
+    # fewer residuals than unknowns: A has ncol - n_res zero singular values that the thin SVD omits
+    cond = float(s[0] / s[-1]) if s.size and s.size == ncol and s[-1] > 0 else math.inf
     out["condition_number"] = cond
     if ncol == 0:
         out.update({"covariance": np.zeros((0, 0)), "identifiable": True})
