@@ -79,7 +79,8 @@ def _cmd_figures(args) -> int:
     r3 = heap_figures.figure3(out, **kw)
     heap_figures.write_rows_csv(r3.rows, out / "fig3_table.csv")
     print("wrote", r3.path)
-    rr = heap_figures.rheology_figure(out)
+    rkw = {k: kw[k] for k in ("restitution", "chain_constant", "alpha") if k in kw}   # the same material
+    rr = heap_figures.rheology_figure(out, **rkw)
     heap_figures.write_rows_csv(rr.rows, out / "rheology_table.csv")
     print("wrote", rr.path)
     print(f"figures done in {time.perf_counter() - t0:.1f} s; {failed} incline case(s) not converged "
