@@ -279,3 +279,25 @@ def test_homogeneous_bound_is_above_the_dense_core_bound():
     hb = envelope.homogeneous_max_inclination_deg(0.6, 0.5)
     db = envelope.dense_core_max_inclination_deg(0.6, 0.5)
     assert 34.0 < hb < 35.5 and db < hb
+
+
+# --------------------------------------------------------------------------- gaps found by mutation testing
+def test_sweep_runs_a_repeated_case_once():
+    """Duplicate-case removal (docs/sweeps.md): two equal values give one case (a mutant that keeps
+    duplicates survived the suite before this test)."""
+    cases = sweep.expand({"base": str(HEAP), "vary": {"width_over_d": [50, 50]}})
+    assert len(cases) == 8 and len({c.hash for c in cases}) == 8
+
+
+def test_heap_chain_length_at_a_stress_ratio_is_eq24_at_the_G_of_eq25():
+    """L/d at a given S/p (heap.chain_length_at_stress_ratio, the elimination behind (57)) equals
+    eq. (24) evaluated at the G that eq. (25) gives for that S/p (rheology.G_core_from_stress_ratio):
+    an independent route through the dense-core relations (a wrong exponent in L/d fails here,
+    and at S/p = tan theta_max every exponent gives 1, so several ratios are used)."""
+    from kinetic_bvp import heap
+    from kinetic_bvp import rheology as rh
+    e = 0.6
+    for c, sp in ((0.5, 0.3), (0.5, 0.4), (0.5, 0.5), (0.5, 0.62), (1.0, 0.45)):   # c cancels between (24) and (25)
+        G = rh.G_core_from_stress_ratio(e, c, sp)
+        assert math.isclose(float(heap.chain_length_at_stress_ratio(sp, e)), float(rh.chain_length_core(e, c, G)),
+                            rel_tol=1e-10)
