@@ -563,9 +563,8 @@ class InclineSolver:
                 # for one by shooting, within a short budget, and say what was expected
                 candidates = [c for c in candidates if c[0] == "shoot"]
                 self._deadline = min(self._deadline, t_start + HOPELESS_COLD_START_S)
-            elif float(theta[mdl.PARAMETER_NAMES.index("holdup")]) < MONOLAYER_HOLDUP:
-                hopeless = {"text": thin_flow_text(float(theta[mdl.PARAMETER_NAMES.index("holdup")])),
-                            "thin": True}
+            elif (holdup := float(theta[mdl.PARAMETER_NAMES.index("holdup")])) < MONOLAYER_HOLDUP:
+                hopeless = {"text": thin_flow_text(holdup), "thin": True}
                 self._deadline = min(self._deadline, t_start + HOPELESS_COLD_START_S)
             for how, incl, hold in candidates:
                 if time.perf_counter() > self._deadline:

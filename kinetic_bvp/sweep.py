@@ -221,7 +221,7 @@ def _expand(spec_or_path, max_cases):
         try:
             resolved = cfg.resolve(cfg.apply_overrides(base, overrides))
         except cfg.CaseError as err:
-            where = ", ".join(f"{k}={_short(v)}" for k, v in inputs.items())
+            where = ", ".join(f"{k}={cfg._short(v, 40)}" for k, v in inputs.items())
             raise cfg.CaseError(f"{err}" + (f" (in the sweep's case {where})" if where else "")) from None
         for case in resolved:
             sc = SweepCase(len(out), dict(inputs), case)
@@ -237,11 +237,6 @@ def _expand(spec_or_path, max_cases):
             if max_cases is not None and len(out) > max_cases:
                 raise cfg.CaseError(f"the sweep creates more than {max_cases} cases (--max-cases raises the cap)")
     return out
-
-
-def _short(v, n=40):
-    r = repr(v)
-    return r if len(r) <= n else r[:n - 3] + "..."
 
 
 def chain_key(case: dict) -> str:

@@ -11,14 +11,12 @@ differ by at most 2e-6 (relative).  They usually agree to 1e-11 (the meshes end 
 import csv
 import json
 import math
-import signal
 from pathlib import Path
 
 import pytest
 import yaml
 
 from kinetic_bvp import solve_case
-from kinetic_bvp.cli import main
 from kinetic_bvp.solution import Solution
 from kinetic_bvp.solver import InclineSolver
 
@@ -47,20 +45,6 @@ def num(text):
 def png(path, min_bytes=10000):
     p = Path(path)
     assert p.read_bytes()[:8] == PNG and p.stat().st_size > min_bytes, p
-
-
-@pytest.fixture
-def cli(capsys, monkeypatch):
-    monkeypatch.setenv("KINETIC_BVP_DEBUG", "0")      # restored after (main --debug sets it to 1)
-    handler = signal.getsignal(signal.SIGTERM)
-
-    def run(*argv):
-        capsys.readouterr()
-        rc = main([str(a) for a in argv])
-        out = capsys.readouterr()
-        return rc, out.out, out.err
-    yield run
-    signal.signal(signal.SIGTERM, handler)
 
 
 # ---------------------------------------------------------------------------

@@ -28,7 +28,6 @@ import concurrent.futures as cf
 import csv
 import json
 import math
-import signal
 import time
 import types
 from pathlib import Path
@@ -39,7 +38,6 @@ import yaml
 
 from kinetic_bvp import envelope, fit, heap, runner, sweep
 from kinetic_bvp import incline as inc
-from kinetic_bvp.cli import main
 from kinetic_bvp.solution import PROFILE_COLUMNS, Solution
 from kinetic_bvp.solver import InclineSolver, Numerics
 
@@ -54,21 +52,6 @@ def strict_json(path):
     def refuse(const):
         raise ValueError(f"{path}: non-standard JSON constant {const}")
     return json.loads(Path(path).read_text(), parse_constant=refuse)
-
-
-@pytest.fixture
-def cli(capsys, monkeypatch):
-    """main(argv) -> (exit code, stdout, stderr); KINETIC_BVP_DEBUG and SIGTERM restored after."""
-    monkeypatch.setenv("KINETIC_BVP_DEBUG", "0")      # restored after (main --debug sets it to 1)
-    handler = signal.getsignal(signal.SIGTERM)
-
-    def run(*argv):
-        capsys.readouterr()
-        rc = main([str(a) for a in argv])
-        out = capsys.readouterr()
-        return rc, out.out, out.err
-    yield run
-    signal.signal(signal.SIGTERM, handler)
 
 
 def failed_case(folder, outcome, *parts, label=None):
