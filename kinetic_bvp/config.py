@@ -51,7 +51,7 @@ INCLINE_KEYS = {
     "inclination_deg": (None, 0.0, 90.0, True, True, "inclination of the base in degrees"),
     "holdup": (None, 0.0, 1000.0, True, False, "volume of grains per unit base area, in diameters"),
     "restitution": (0.60, 0.0, 1.0, True, True, "effective coefficient of restitution e"),
-    "normal_restitution": (None, 0.0, 1.0, False, False, "true normal restitution (with tangential_restitution)"),
+    "normal_restitution": (None, 0.0, 1.0, True, False, "true normal restitution (with tangential_restitution)"),
     "tangential_restitution": (None, -1.0, 1.0, False, False, "tangential restitution beta0 (eq. 12-14)"),
     "chain_constant": (0.50, 0.0, 10.0, True, False, "chain-length constant c of eq. (17)"),
     "bumpiness": (math.pi / 3, 0.0, math.pi / 2, True, False, "bumpiness psi of the base, radians"),
@@ -412,7 +412,16 @@ def resolve(case: dict) -> list[dict]:
                                 "'tangential_restitution' (e_eff from eq. 14), not both")
             if not ("normal_restitution" in case and "tangential_restitution" in case):
                 raise CaseError("'normal_restitution' and 'tangential_restitution' go together (eq. 14)")
-            eff = float(effective_restitution(case["normal_restitution"], case["tangential_restitution"]))
+            import numpy as np
+            with np.errstate(invalid="ignore"):         # e_eff^2 < 0 -> NaN, reported below
+                eff = float(effective_restitution(np.float64(case["normal_restitution"]),
+                                                  np.float64(case["tangential_restitution"])))
+            if math.isnan(eff):
+                raise CaseError(f"normal_restitution = {case['normal_restitution']}, tangential_restitution = "
+                                f"{case['tangential_restitution']}: eq. (14) gives (1 - e_eff^2)/4 above 1/4, "
+                                "more dissipation than even e_eff = 0 stands for, so there is no real "
+                                "effective restitution; raise normal_restitution or move "
+                                "tangential_restitution towards -1 or 1")
             if not (0.0 < eff < 1.0):
                 raise CaseError(f"normal_restitution = {case['normal_restitution']}, tangential_restitution = "
                                 f"{case['tangential_restitution']} give an effective restitution {eff:.3f} "

@@ -347,6 +347,13 @@ def check_heap_inputs(inclination_deg, width_over_d, mu_w=MU_W_PAPER, alpha=ALPH
             f"(a dilute layer would sit on top).", outcome="beyond_dense_limit")
 
 
+def _real_or_nan(value):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
 def solve_heap(inclination_deg, width_over_d, mu_w=MU_W_PAPER, alpha=ALPHA_PAPER,
                restitution=RESTITUTION_PAPER, chain_constant=CHAIN_CONSTANT_PAPER,
                solid_fraction=SOLID_FRACTION_HEAP, n_quadrature=N_QUADRATURE,
@@ -369,10 +376,11 @@ def solve_heap(inclination_deg, width_over_d, mu_w=MU_W_PAPER, alpha=ALPHA_PAPER
         raise ValueError(f"on_invalid must be 'raise' or 'report', not {on_invalid!r}")
     e, c = restitution, chain_constant
     nan = float("nan")
+    th, ef = _real_or_nan(inclination_deg), _real_or_nan(e)    # checked below: no TypeError here
     result = dict(inclination_deg=inclination_deg, width_over_d=width_over_d, mu_w=mu_w,
                   alpha=alpha, restitution=e, chain_constant=c,
-                  tan_theta=math.tan(math.radians(inclination_deg)),
-                  tan_theta_max=float(tan_theta_max(e)) if 0 < e < 1 else nan,
+                  tan_theta=math.tan(math.radians(th)) if math.isfinite(th) else nan,
+                  tan_theta_max=float(tan_theta_max(ef)) if 0 < ef < 1 else nan,
                   H_over_d=nan, U_over_sqrt_gd_cos=nan, flow_rate=nan,
                   H_over_d_exact_G=nan, U_over_sqrt_gd_cos_exact_G=nan, flow_rate_exact_G=nan)
     try:

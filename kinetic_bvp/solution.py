@@ -73,10 +73,14 @@ class Solution:
 
     @property
     def holdup(self):
+        if self.theta is None:           # a Solution that was never solved
+            return float("nan")
         return float(self.theta[mdl.PARAMETER_NAMES.index("holdup")])
 
     @property
     def inclination_deg(self):
+        if self.theta is None:
+            return float("nan")
         return math.degrees(self.theta[0])
 
     def _profiles(self):
@@ -214,7 +218,8 @@ class Solution:
         out = {
             "H_over_d": finite_or_none(self.H), "U_over_sqrt_gd": finite_or_none(self.U),
             "flow_rate": finite_or_none(getattr(self, "flow_rate", math.nan)),
-            "holdup": self.holdup, "inclination_deg": self.inclination_deg,
+            "holdup": finite_or_none(self.holdup),
+            "inclination_deg": finite_or_none(self.inclination_deg),
             "converged": bool(self.converged), "outcome": self.outcome, "message": self.message,
             "max_residual": finite_or_none(self.checks.nlp_residual),
             "iterations": int(st.get("iterations_total", st.get("iterations", 0)) or 0),

@@ -41,6 +41,7 @@ import argparse
 import ast
 import copy
 import csv
+import math
 import os
 import random
 import re
@@ -70,7 +71,7 @@ TESTS = {
     "boundary.py": ["test_boundary_independent", "test_config", "test_backend", "test_derivations"],
     "cli.py": ["test_commands", "test_outcomes", "test_inputs", "test_incline"],
     "collocation.py": ["test_collocation", "test_incline", "test_ivp_independent"],
-    "config.py": ["test_config", "test_inputs"],
+    "config.py": ["test_ranges", "test_config", "test_inputs"],
     "constitutive.py": ["test_derivations", "test_backend", "test_boundary_independent",
                         "test_ivp_independent", "test_heap"],
     "envelope.py": ["test_envelope"],
@@ -79,10 +80,11 @@ TESTS = {
     "guess.py": ["test_guess", "test_incline", "test_ivp_independent"],
     "heap.py": ["test_heap", "test_inputs", "test_outcomes"],
     "heap_figures.py": ["test_heap", "test_commands"],
-    "incline.py": ["test_incline", "test_ivp_independent"],
+    "incline.py": ["test_transform", "test_incline", "test_ivp_independent"],
     "io.py": ["test_inputs", "test_sweep", "test_incline", "test_commands"],
     "jacobian.py": ["test_jacobian"],
-    "model.py": ["test_derivations", "test_backend", "test_ivp_independent", "test_incline"],
+    "model.py": ["test_material_independent", "test_derivations", "test_backend",
+                 "test_boundary_independent", "test_ivp_independent", "test_incline"],
     "reference.py": ["test_heap", "test_incline"],
     "rheology.py": ["test_derivations", "test_backend", "test_ivp_independent", "test_heap",
                     "test_incline"],
@@ -113,7 +115,7 @@ SYMBOL = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"
           ast.And: "and", ast.Or: "or"}
 
 CSV_FIELDS = ["id", "module", "line", "col", "kind", "mutation", "status", "seconds", "failed_test",
-              "source"]
+              "source", "tests_run"]
 
 
 # ---------------------------------------------------------------------------
@@ -393,6 +395,246 @@ def enumerate_mutants(path: Path, module: str, stmt_deletion=True):
 # ---------------------------------------------------------------------------
 # Running
 # ---------------------------------------------------------------------------
+
+# ---------------------------------------------------------------------------
+# Coverage-guided test selection
+# ---------------------------------------------------------------------------
+# The unmutated subset is run once per module under coverage.py with one coverage context per
+# test (its pytest node id).  A mutant then runs only the tests whose context executed the
+# statement it changes, fastest file first.  A test that never executes a statement runs the same
+# under the mutant (the code is deterministic), so it cannot kill it: skipping it changes the time,
+# not the verdict.  Subprocesses a test starts (the CLI, spawned sweep workers) are measured too,
+# under the test's context, through a sitecustomize.py on PYTHONPATH.  A statement that no test
+# context executed (import-time code such as constants and default arguments, or code reached only
+# where coverage cannot follow, e.g. a process that ends in os._exit) falls back to the whole
+# subset.  --no-select turns the selection off.
+PLUGIN_SRC = r"""
+import json, os, time
+import coverage
+import pytest
+
+_cov = coverage.Coverage(data_file=os.environ["MUTCOV_DATA"], data_suffix=True, config_file=False,
+                         include=[os.environ["MUTCOV_INCLUDE"]])
+_cov.start()                     # at import of the plugin: before conftest and test modules
+_dur = {}
+
+
+def _context(name):
+    with open(os.environ["MUTCOV_CTX_FILE"], "w", encoding="utf-8") as fh:
+        fh.write(name)
+    _cov.switch_context(name)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _context(item.nodeid)
+    t0 = time.perf_counter()
+    yield
+    _dur[item.nodeid] = time.perf_counter() - t0
+    _context("")
+
+
+def pytest_unconfigure(config):
+    _cov.stop()
+    _cov.save()
+    with open(os.environ["MUTCOV_DURATIONS"], "w", encoding="utf-8") as fh:
+        json.dump(_dur, fh)
+"""
+
+SITECUSTOMIZE_SRC = r"""
+# Written by scripts/mutation_test.py into its job folder for the coverage run only: measures a
+# subprocess started by a test (the CLI, a spawned sweep worker) under that test's context.  The
+# context is read from a file, not the environment, so that a test that built its subprocess
+# environment at import time is still attributed.
+import os
+_ctx = ""
+if os.environ.get("MUTCOV_DATA") and os.environ.get("MUTCOV_CTX_FILE"):
+    try:
+        with open(os.environ["MUTCOV_CTX_FILE"], encoding="utf-8") as _fh:
+            _ctx = _fh.read().strip()
+    except OSError:
+        pass
+if _ctx:
+    try:
+        import atexit
+        import coverage
+        _mutcov = coverage.Coverage(data_file=os.environ["MUTCOV_DATA"], data_suffix=True,
+                                    config_file=False, include=[os.environ["MUTCOV_INCLUDE"]],
+                                    context=_ctx)
+        _mutcov.start()
+
+        def _mutcov_save():
+            _mutcov.stop()
+            _mutcov.save()
+        atexit.register(_mutcov_save)
+    except Exception:        # coverage must never change what the test sees
+        pass
+"""
+
+
+
+# A zygote per job: a process that has imported the heavy libraries (numpy, scipy, casadi,
+# matplotlib, yaml, pytest) but not kinetic_bvp, and forks one child per pytest run.  The child
+# takes the job folder's environment, puts the folder first on sys.path (what PYTHONPATH does for a
+# fresh interpreter) and calls pytest.main, so each run imports the (mutated) package afresh and
+# skips ~1 s of interpreter and library start-up.  --no-zygote runs `python -m pytest` instead.
+ZYGOTE_SRC = r"""
+import json, os, sys
+for name in ("numpy", "scipy", "scipy.integrate", "scipy.optimize", "scipy.interpolate",
+             "scipy.linalg", "casadi", "matplotlib", "matplotlib.pyplot", "yaml", "pytest",
+             "coverage", "hypothesis"):
+    try:
+        __import__(name)
+    except Exception:
+        pass
+import pytest
+out = sys.stdout
+sys.path.pop(0)                   # the helpers folder: never visible to the tests
+base_path = list(sys.path)
+for line in sys.stdin:
+    req = json.loads(line)
+    pid = os.fork()
+    if pid == 0:
+        try:
+            os.setsid()
+            fd = os.open(req["out"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            os.dup2(fd, 1)
+            os.dup2(fd, 2)
+            os.close(fd)
+            os.chdir(req["cwd"])
+            os.environ.clear()
+            os.environ.update(req["env"])
+            sys.path[:] = [p for p in req["env"].get("PYTHONPATH", "").split(os.pathsep) if p] + base_path
+            sys.argv = ["pytest"] + req["args"]
+            rc = pytest.main(req["args"])
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(int(rc))
+        except BaseException as exc:
+            try:
+                os.write(2, repr(exc).encode())
+            finally:
+                os._exit(99)
+    out.write(json.dumps({"pid": pid}) + "\n")
+    out.flush()
+    _, status = os.waitpid(pid, 0)
+    code = os.waitstatus_to_exitcode(status)
+    out.write(json.dumps({"rc": code}) + "\n")
+    out.flush()
+"""
+
+
+class Zygote:
+    """One forking pytest server (see ZYGOTE_SRC); used by one job at a time."""
+
+    def __init__(self, helpers: Path, folder: Path):
+        env = env_for(folder)
+        self.p = subprocess.Popen([sys.executable, str(helpers / "mutcov_zygote.py")], cwd=folder,
+                                  env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.tmp = folder / ".zygote_out.txt"
+
+    def run(self, folder, args, env, timeout):
+        import json
+        req = {"args": list(args), "cwd": str(folder), "env": env, "out": str(self.tmp)}
+        self.p.stdin.write(json.dumps(req) + "\n")
+        self.p.stdin.flush()
+        pid = json.loads(self.p.stdout.readline())["pid"]
+        fired = []
+        timer = threading.Timer(timeout, lambda: (fired.append(True), _killpg(pid)))
+        timer.start()
+        try:
+            line = self.p.stdout.readline()
+        finally:
+            timer.cancel()
+        rc = json.loads(line)["rc"]
+        out = self.tmp.read_text(encoding="utf-8", errors="replace") if self.tmp.exists() else ""
+        if fired:
+            rc = None
+        return rc, out
+
+    def close(self):
+        try:
+            self.p.stdin.close()
+            self.p.wait(timeout=10)
+        except Exception:
+            self.p.kill()
+
+
+def _killpg(pid):
+    try:
+        os.killpg(pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def write_coverage_helpers(folder: Path):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "mutcov_zygote.py").write_text(ZYGOTE_SRC, encoding="utf-8")
+    (folder / "mutcov_plugin.py").write_text(PLUGIN_SRC, encoding="utf-8")
+
+
+
+def statement_spans(path: Path):
+    """line -> (first, last, runtime): the innermost statement that contains the line (a compound
+    statement's header only), and whether it runs when a function is called (True) or when the
+    module is imported (False: module and class bodies, a def's decorators and default arguments).
+    Import-time code is recorded under whichever test imported the module first, so its mutants
+    always run the whole subset."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    spans = {}
+
+    def visit(node, runtime):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.stmt):
+                first, last = child.lineno, child.end_lineno
+                body = getattr(child, "body", None)
+                if isinstance(body, list) and body:       # compound: its header only
+                    deco = getattr(child, "decorator_list", [])
+                    first = min([first] + [d.lineno for d in deco])
+                    last = max(first, body[0].lineno - 1)
+                for ln in range(first, last + 1):
+                    old = spans.get(ln)
+                    if old is None or (last - first) < (old[1] - old[0]):
+                        spans[ln] = (first, last, runtime)
+                inner = runtime or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef))
+                for field_name in ("body", "orelse", "finalbody", "handlers", "cases"):
+                    for sub in getattr(child, field_name, []) or []:
+                        wrap = ast.Module(body=[sub], type_ignores=[]) if isinstance(sub, ast.stmt) else sub
+                        visit(wrap, inner)
+    visit(tree, False)
+    return spans
+
+
+def read_coverage(data_dir: Path, module: str):
+    """{line: {nodeid, ...}} for kinetic_bvp/<module> from the parallel data files in data_dir."""
+    import coverage
+    files = [str(p) for p in data_dir.glob(".mutcov*")]
+    if not files:
+        return {}
+    cov = coverage.Coverage(data_file=str(data_dir / "combined"), config_file=False)
+    cov.combine(files, keep=True)
+    data = cov.get_data()
+    by_line = {}
+    for f in data.measured_files():
+        p = Path(f)
+        if p.name == module and p.parent.name == PACKAGE:
+            for ln, ctxs in data.contexts_by_lineno(f).items():
+                by_line.setdefault(ln, set()).update(c for c in ctxs if c)
+    return by_line
+
+
+def order_tests(nodeids, durations, file_order):
+    """Whole files in ascending order of the selected tests' total time, the tests of a file in
+    the order pytest collected them (module fixtures are built once)."""
+    by_file = {}
+    for n in nodeids:
+        by_file.setdefault(n.split("::", 1)[0], []).append(n)
+    rank = {n: i for i, n in enumerate(durations)}          # collection order
+    files = sorted(by_file, key=lambda f: (sum(durations.get(n, 0.0) for n in by_file[f]),
+                                           file_order.get(f, 0)))
+    return [n for f in files for n in sorted(by_file[f], key=lambda n: rank.get(n, 0))]
+
+
 def make_snapshot(dest: Path):
     if dest.exists():
         shutil.rmtree(dest)
@@ -405,9 +647,13 @@ def make_snapshot(dest: Path):
             shutil.copy2(src, dest / item)
 
 
-def env_for(folder: Path):
+def env_for(folder: Path, extra_path=(), extra_env=None):
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(folder) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    for k in ("MUTCOV_CTX_FILE", "MUTCOV_DATA", "MUTCOV_INCLUDE", "MUTCOV_DURATIONS"):
+        env.pop(k, None)
+    path = [str(folder)] + [str(p) for p in extra_path]
+    env["PYTHONPATH"] = os.pathsep.join(path) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env.update(extra_env or {})
     env["PYTHONDONTWRITEBYTECODE"] = "1"
     env.setdefault("OMP_NUM_THREADS", "1")
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -424,14 +670,18 @@ def check_import(folder: Path):
                  "the mutated copy would not be tested; aborting")
 
 
-def run_pytest(folder: Path, tests, timeout, extra=(), stop_first=True):
+def run_pytest(folder: Path, tests, timeout, extra=(), stop_first=True, extra_path=(), extra_env=None,
+               zygote=None):
     cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "-rfE", "--no-header",
            "-o", "addopts="]
     if stop_first:
         cmd.append("-x")
     cmd += list(extra) + list(tests)
     t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, cwd=folder, env=env_for(folder), stdout=subprocess.PIPE,
+    if zygote is not None:
+        rc, out = zygote.run(folder, cmd[3:], env_for(folder, extra_path, extra_env), timeout)
+        return rc, out, time.perf_counter() - t0
+    p = subprocess.Popen(cmd, cwd=folder, env=env_for(folder, extra_path, extra_env), stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         out, _ = p.communicate(timeout=timeout)
@@ -490,9 +740,16 @@ class Runner:
             self.slots.append(d)
             self.free.append(d)
         check_import(self.slots[0])
+        self.helpers = workroot / "mutcov"
+        write_coverage_helpers(self.helpers)
+        self.zygotes = {} if args.no_zygote else {d: Zygote(self.helpers, d) for d in self.slots}
         new = not csv_path.exists()
+        fields = CSV_FIELDS
+        if not new:                  # append in the existing file's columns (older runs: fewer)
+            with csv_path.open(newline="", encoding="utf-8") as fh:
+                fields = next(csv.reader(fh), None) or CSV_FIELDS
         self.fh = csv_path.open("a", newline="", encoding="utf-8")
-        self.writer = csv.DictWriter(self.fh, fieldnames=CSV_FIELDS)
+        self.writer = csv.DictWriter(self.fh, fieldnames=fields, extrasaction="ignore")
         if new:
             self.writer.writeheader()
             self.fh.flush()
@@ -510,10 +767,44 @@ class Runner:
             self.free_cv.notify()
 
     def baseline(self, module, tests):
-        """Run the subset unmutated; returns (tests kept, --deselect args, seconds)."""
+        """Run the subset unmutated (under coverage unless --no-select); returns (tests kept,
+        --deselect args, seconds, {line: {nodeid}} or None, {nodeid: seconds})."""
         d = self.acquire()
+        by_line, durations = None, {}
         try:
-            rc, out, secs = run_pytest(d, tests, timeout=self.args.baseline_timeout, stop_first=False)
+            if self.args.no_select:
+                rc, out, secs = run_pytest(d, tests, timeout=self.args.baseline_timeout,
+                                           stop_first=False, zygote=self.zygotes.get(d))
+            else:
+                helpers = self.workroot / "mutcov"
+                write_coverage_helpers(helpers)
+                covdir = self.workroot / f"cov_{module[:-3]}"
+                if covdir.exists():
+                    shutil.rmtree(covdir)
+                covdir.mkdir(parents=True)
+                env = {"MUTCOV_DATA": str(covdir / ".mutcov"),
+                       "MUTCOV_INCLUDE": str(d / PACKAGE / "*"),
+                       "MUTCOV_DURATIONS": str(covdir / "durations.json"),
+                       "MUTCOV_CTX_FILE": str(covdir / "context.txt")}
+                # in the job folder itself: every test subprocess has it on its path, even one
+                # that sets PYTHONPATH to the tree alone
+                site = d / "sitecustomize.py"
+                site.write_text(SITECUSTOMIZE_SRC, encoding="utf-8")
+                try:
+                    rc, out, secs = run_pytest(d, tests, timeout=self.args.baseline_timeout,
+                                               extra=["-p", "mutcov_plugin"], stop_first=False,
+                                               extra_path=[helpers], extra_env=env,
+                                               zygote=self.zygotes.get(d))
+                finally:
+                    site.unlink()
+                try:
+                    import json
+                    durations = json.loads((covdir / "durations.json").read_text(encoding="utf-8"))
+                    by_line = read_coverage(covdir, module)
+                except (OSError, ValueError) as exc:
+                    print(f"  note: no coverage data ({exc}); every mutant runs the whole subset",
+                          flush=True)
+                    by_line = None
         finally:
             self.release(d)
         if rc is None:
@@ -529,15 +820,17 @@ class Runner:
         if bad:
             print(f"  note: {len(bad)} test(s) already fail unmutated and are left out: "
                   + ", ".join(bad), flush=True)
-        return keep, desel, secs
+        return keep, desel, secs, by_line, durations
 
-    def run_one(self, m: Mutant, tests, desel, timeout):
+    def run_one(self, m: Mutant, tests, desel, timeout, selected="all"):
+        if tests is None:            # no test executes the mutated statement: it survives
+            return self.record(m, "survived", 0.0, "", "none")
         d = self.acquire()
         target = d / PACKAGE / m.module
         original = (self.snapshot / PACKAGE / m.module).read_text(encoding="utf-8")
         try:
             target.write_text(m.new_text, encoding="utf-8")
-            rc, out, secs = run_pytest(d, tests, timeout, extra=desel)
+            rc, out, secs = run_pytest(d, tests, timeout, extra=desel, zygote=self.zygotes.get(d))
         finally:
             target.write_text(original, encoding="utf-8")
             for pyc in (d / PACKAGE / "__pycache__").glob(m.module[:-3] + ".*.pyc") if (
@@ -553,9 +846,12 @@ class Runner:
         else:
             bad = failed_ids(out)
             status, first = "killed", (bad[0] if bad else f"exit {rc}")
+        return self.record(m, status, secs, first, selected)
+
+    def record(self, m, status, secs, first, selected):
         row = {"id": m.id, "module": m.module, "line": m.line, "col": m.col, "kind": m.kind,
                "mutation": m.mutation, "status": status, "seconds": f"{secs:.1f}",
-               "failed_test": first, "source": m.source}
+               "failed_test": first, "source": m.source, "tests_run": selected}
         with self.lock:
             self.writer.writerow(row)
             self.fh.flush()
@@ -569,10 +865,21 @@ class Runner:
 # ---------------------------------------------------------------------------
 # Reporting
 # ---------------------------------------------------------------------------
+def wilson_interval(k, n, z=1.96):
+    """The Wilson score interval of a proportion k/n (95 % for z = 1.96): the score of a random
+    sample of a module's mutants estimates the module's score within it."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    mid = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
 def summarise(rows_by_module, equivalent, enumerated):
     lines = []
     lines.append(f"{'module':18s} {'mutants':>7s} {'skipped':>7s} {'run':>5s} {'killed':>6s} "
-                 f"{'timeout':>7s} {'survived':>8s} {'equiv':>5s} {'score':>7s}")
+                 f"{'timeout':>7s} {'survived':>8s} {'equiv':>5s} {'score':>7s}  95% interval if sampled")
     surv_lines = []
     total_k = total_d = 0
     for module in sorted(rows_by_module):
@@ -587,10 +894,17 @@ def summarise(rows_by_module, equivalent, enumerated):
         score = (k + t) / denom if denom else float("nan")
         total_k += k + t
         total_d += denom
+        sampled = len(rows) < len(all_m) - n_skipped
+        ci = ""
+        if sampled and denom:
+            lo, hi = wilson_interval(k + t, denom)
+            ci = f"  {100 * lo:5.1f}-{100 * hi:5.1f}%"
         lines.append(f"{module:18s} {len(all_m):7d} {n_skipped:7d} {len(rows):5d} {k:6d} {t:7d} "
-                     f"{len(s_rows):8d} {len(eq):5d} {100 * score:6.1f}%")
+                     f"{len(s_rows):8d} {len(eq):5d} {100 * score:6.1f}%{ci}")
         for r in sorted(s_rows, key=lambda r: (int(r["line"]), int(r["col"]))):
             tag = f"  [equivalent: {equivalent[r['id']]}]" if r["id"] in equivalent else ""
+            if r.get("tests_run") == "none":
+                tag += "  [executed by no test]"
             surv_lines.append(f"  {PACKAGE}/{r['module']}:{r['line']}  {r['kind']:6s} {r['mutation']:18s}"
                               f" | {r['source']}{tag}\n      id: {r['id']}")
     if total_d:
@@ -630,6 +944,14 @@ def main(argv=None):
                     help="stop starting new mutants after this UTC time, HH:MM (results so far kept)")
     ap.add_argument("--workdir", default=None, help="where the snapshot and job folders go "
                     "(default: a fresh folder under $TMPDIR/mut)")
+    ap.add_argument("--run-unexecuted", action="store_true",
+                    help="run the whole subset for a mutant in a function that no test executes "
+                    "(default: it survives without a run)")
+    ap.add_argument("--no-zygote", action="store_true",
+                    help="start `python -m pytest` afresh for every run instead of forking it from a "
+                    "process that has the libraries imported")
+    ap.add_argument("--no-select", action="store_true",
+                    help="run the whole subset for every mutant (no coverage-guided selection)")
     ap.add_argument("-v", "--verbose", action="store_true", help="print killed mutants too")
     args = ap.parse_args(argv)
 
@@ -716,16 +1038,44 @@ def main(argv=None):
                   + " ".join(tests), flush=True)
             if not todo:
                 continue
-            tests, desel, base = runner.baseline(module, tests)
+            tests, desel, base, by_line, durations = runner.baseline(module, tests)
             timeout = args.timeout or 3 * base + 30
             print(f"  unmutated subset: {base:.1f} s; per-mutant timeout {timeout:.0f} s", flush=True)
+            failing = set(desel[1::2])
+            spans = statement_spans(snapshot / PACKAGE / module)
+            file_order = {t: i for i, t in enumerate(tests)}
+
+            def tests_for(m):
+                """(pytest args, label for the CSV): the tests that executed m's statement, or
+                the whole subset."""
+                if by_line is None:
+                    return tests, "all"
+                first, last, runtime = spans.get(m.line, (m.line, m.line, False))
+                if not runtime:
+                    return tests, "all"
+                sel = set()
+                for ln in range(first, last + 1):
+                    sel |= by_line.get(ln, set())
+                sel = {n for n in sel if n not in failing and n.split("::", 1)[0] in file_order}
+                if not sel:
+                    return None if not args.run_unexecuted else tests, "none" if not args.run_unexecuted else "all"
+                return order_tests(sel, durations, file_order), str(len(sel))
+
+            if by_line is not None:
+                n_sel = [tests_for(m)[1] for m in todo]
+                n_all = sum(1 for x in n_sel if x == "all")
+                n_none = sum(1 for x in n_sel if x == "none")
+                print(f"  coverage: {len(durations)} tests; {len(todo) - n_all - n_none} mutants run only "
+                      f"the tests that execute them, {n_all} the whole subset (import-time code), "
+                      f"{n_none} are executed by no test (survived, not run)", flush=True)
             stop = threading.Event()
 
             def job(m):
                 if stop.is_set() or (deadline and time.time() > deadline):
                     stop.set()
                     return None
-                return runner.run_one(m, tests, desel, timeout)
+                sel, label = tests_for(m)
+                return runner.run_one(m, sel, desel, timeout, label)
 
             with ThreadPoolExecutor(max_workers=args.jobs) as pool:
                 list(pool.map(job, todo))
@@ -737,6 +1087,8 @@ def main(argv=None):
     finally:
         if runner is not None:
             runner.fh.close()
+            for z in runner.zygotes.values():
+                z.close()
 
     done = load_done(csv_path)
     selected_ids = {m.id: m for ms in enumerated.values() for m in ms}

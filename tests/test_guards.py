@@ -370,3 +370,100 @@ def test_solver_does_not_resolve_an_algebraic_failure(monkeypatch):
     sol = solve_case(ROOT / "configs" / "fig1_22deg.yaml", holdup=3)
     assert not sol.converged and sol.outcome == "not_verified" and sol.failed_checks == ("nlp_residual",)
     assert "re-solved" not in sol.message and "numerics.ipopt_tol" in sol.message
+
+
+# ---------------------------------------------------------------------------
+# Gaps found by mutation testing (docs/mutation.md, "solution.py")
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("factor,passes", [(1.0, True), (1.05, False)])
+@pytest.mark.parametrize("name", CHECKS)
+def test_each_limit_is_exact_and_inclusive(base, monkeypatch, name, factor, passes):
+    # a value at the limit passes (the message says "> limit" for a failure), 5 % above it fails:
+    # the limits of LIMITS, pinned to better than 5 % (the factor-2 test above pins them to 2x)
+    value = factor * LIMITS[name]
+    _with_check(monkeypatch, name, value)
+    sol = rebuild(base)
+    if passes:
+        assert sol.converged and sol.outcome == "converged", sol.message
+    else:
+        assert_fails(sol, [name])
+
+
+def test_the_residual_limit_follows_a_looser_ipopt_tol(base, monkeypatch):
+    # max(1e-8, 10 * ipopt_tol): with ipopt_tol = 1e-8 the NLP and boundary residual limit is 1e-7
+    import copy
+    import dataclasses
+    for value, passes in ((1e-7, True), (1.05e-7, False)):
+        _with_check(monkeypatch, "nlp_residual", value)
+        sol = rebuild(base, finalize=False)
+        sol.solver = copy.copy(base.solver)
+        sol.solver.numerics = dataclasses.replace(base.solver.numerics, ipopt_tol=1e-8)
+        sol.finalize()
+        if passes:
+            assert sol.converged, sol.message
+        else:
+            assert not sol.converged and sol.failed_checks == ("nlp_residual",)
+            assert "nlp_residual = 1.05e-07 > 1e-07" in sol.message
+
+
+def test_a_refinalized_solution_earns_converged_again(base):
+    # finalize resets converged first: a converged solution whose solver flag is then found false
+    # is not converged after a second finalize
+    sol = rebuild(base)
+    assert sol.converged
+    sol.stats["success"] = False
+    sol.finalize()
+    assert not sol.converged and sol.outcome == "solver_failed"
+    assert sol.summary()["converged"] is False
+
+
+def test_a_fresh_solution_is_not_run():
+    sol = Solution()
+    assert sol.theta is None and sol.fun is None and sol.solver is None
+    assert math.isnan(sol.H) and math.isnan(sol.U) and math.isnan(sol.wall_time_s)
+    assert sol.converged is False and sol.outcome == "not_run" and sol.message == ""
+    assert sol.profiles == {} and sol.stats == {} and sol.failed_checks == ()
+    assert all(math.isnan(v) for k, v in sol.checks.as_dict().items() if k != "worst")
+    s = sol.summary()                    # its summary is strict JSON, not a TypeError
+    assert s["converged"] is False and s["outcome"] == "not_run"
+    assert s["holdup"] is None and s["inclination_deg"] is None and s["H_over_d"] is None
+    json.dumps(s, allow_nan=False)
+
+
+def test_the_summary_of_a_failure(base):
+    # a solve that never produced a mesh function (Solution.failure): no depth, velocity, flow rate,
+    # mesh or iterations, but the case's parameters; strict JSON
+    sol = Solution.failure(base.theta.copy(), base.solver, "time_limit", "out of time", 1.5)
+    s = sol.summary()
+    assert (s["H_over_d"], s["U_over_sqrt_gd"], s["flow_rate"], s["mesh_intervals"]) == (None,) * 4
+    assert s["iterations"] == 0 and s["converged"] is False
+    assert (s["outcome"], s["message"], s["wall_time_s"]) == ("time_limit", "out of time", 1.5)
+    assert s["inclination_deg"] == pytest.approx(25.0, rel=1e-12) and s["holdup"] == 10.0
+    json.dumps(s, allow_nan=False)
+    # the iteration count: the total over the refinements if there is one, else the last solve's
+    sol.stats = {"iterations": 7}
+    assert sol.summary()["iterations"] == 7
+    sol.stats = {"iterations": 7, "iterations_total": 19}
+    assert sol.summary()["iterations"] == 19
+
+
+def test_the_summary_of_a_converged_solution_names_its_case(base):
+    # configs/fig1_25deg.yaml: 25 deg (degrees(radians(25)) round trip: rel 1e-12), hold-up 10
+    s = base.summary()
+    assert base.inclination_deg == pytest.approx(25.0, rel=1e-12)
+    assert s["inclination_deg"] == pytest.approx(25.0, rel=1e-12) and s["holdup"] == 10.0
+    assert s["mesh_intervals"] == base.fun.N == len(base.fun.mesh) - 1
+    assert s["iterations"] == base.stats["iterations_total"] > 0
+
+
+def test_the_worst_residual_is_located_in_d(base):
+    # the label of the largest NLP residual gives the height y/d of the start of its interval: the
+    # profile's y_over_d there (node i (K+1) of the profiles is the start of interval i)
+    st = _copy_stats(base.stats)
+    r = _row(base, "collocation")
+    st["g"][r] = 3 * LIMITS["nlp_residual"]
+    sol = rebuild(base, stats=st)
+    kind, name, i, _ = base.stats["collocation"].row_labels()[r]
+    y = base.profiles["y_over_d"][i * (base.fun.K + 1)]
+    assert 0 < i < base.fun.N and 1.0 < y < base.H
+    assert sol.checks.worst == f"{kind} row of '{name}' at y/d = {y:.3g} (interval {i})"

@@ -321,3 +321,152 @@ def test_rheology_figure(tmp_path):
     assert set(marks) == {"L = 1 d", "L = 20 d", "L = 40 d"}
     assert marks["L = 20 d"]["chain_length_over_d"] == pytest.approx(20.0, rel=1e-12)
     assert marks["L = 1 d"]["stress_ratio"] == pytest.approx(float(heap.tan_theta_max()), rel=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# Gaps found by mutation testing (docs/mutation.md, "heap.py")
+# ---------------------------------------------------------------------------
+def test_parameters_are_the_printed_ones():
+    """The paper's material and Fig. 3 parameters, and Jop et al.'s mu(I) fit, as published.
+
+    Sources: paper (shared/paper/jenkins-berzi-dense-inclined-flows.txt) "We take e = 0.60,
+    psi = pi/3, and c = 0.50" (and "the value c-hat = 0.50" after (17)); Fig. 3 "a coefficient
+    of sidewall friction of 0.25 and a yield stress ratio of 0.40".  Jop, Forterre & Pouliquen
+    (2006), via NOTES.md: mu_s = tan 20.9 deg, mu_2 = tan 32.76 deg, I_0 = 0.279.  The printed
+    numbers are exact decimals, so they are compared exactly; the tangents to 1e-15 (an
+    equivalent evaluation of tan may differ in the last ulp)."""
+    assert heap.RESTITUTION_PAPER == 0.60 and heap.CHAIN_CONSTANT_PAPER == 0.50
+    assert heap.MU_W_PAPER == 0.25 and heap.ALPHA_PAPER == 0.40
+    assert heap.MU_S_JOP == pytest.approx(math.tan(20.9 * math.pi / 180.0), rel=1e-15)
+    assert heap.MU_2_JOP == pytest.approx(math.tan(32.76 * math.pi / 180.0), rel=1e-15)
+    assert heap.I0_JOP == 0.279
+
+
+def test_exact_G_profile_requires_free_surface_condition():
+    """velocity_profile_exact_G needs (50) too: H/W = (0.5 - 0.4)/0.25 = 0.4 there, 0.1 is refused."""
+    with pytest.raises(heap.HeapInputError) as err:
+        heap.velocity_profile_exact_G(0.5, 20.0, 0.5, 0.4, 0.25, 0.1)
+    assert err.value.key == "H_over_W" and "(eq. 50)" in err.value.allowed
+    assert np.isfinite(heap.velocity_profile_exact_G(0.5, 20.0, 0.5, 0.4, 0.25, 0.4))  # (50) holds
+
+
+def _exact_G_U_adaptive(tan_theta, alpha, mu_w, HW, e, c, H=1.0):
+    """U of (52) with the local G, T from (43), by nested adaptive quadrature (no Gauss rule):
+    U = int_0^1 u(s) ds, u(s) = int_{sH}^{H} (-du/dp-hat) dp-hat."""
+    J = J_viscosity_dense(e)
+
+    def dudp_hat(p_hat):
+        s = p_hat / H
+        sp = heap.stress_ratio_profile(s, tan_theta, alpha, mu_w, HW)
+        T = heap.temperature_profile(s, H, rh.G_core_from_stress_ratio(e, c, sp), e)
+        return 5 * math.sqrt(math.pi) / (4 * J) * (1 + e) * math.sqrt(T) * sp
+
+    u = lambda s: integrate.quad(dudp_hat, s * H, H, epsabs=0.0, epsrel=1e-12)[0]  # noqa: E731
+    return integrate.quad(u, 0.0, 1.0, epsabs=0.0, epsrel=1e-11)[0]
+
+
+def test_quadrature_error_estimate_is_the_change_from_n_to_2n_points():
+    """exact_G_quadrature_error(n) = |U_n - U_2n| / |U_2n| (its docstring), and at a small n,
+    where the Gauss rule is visibly unconverged, it measures the true error of U_n.
+
+    Case: tan(theta) = 0.5, alpha = 0.4, mu_w = 0.25, H/W from (50) = 0.4, e = 0.6, c = 0.5,
+    n = 3 (estimate 3.6e-3).
+    * Definition: U_3 and U_6 from depth_averaged_velocity_exact_G (itself checked against
+      adaptive quadrature above), at H = 30 d (the estimate is relative: H^3/2 cancels).  U is
+      exact to ~1e-16 relative, so the estimate to ~1e-13: rel = 1e-9.  With 9 points instead
+      of 6 the estimate moves by 1.1e-6 relative (measured), 1000x that tolerance; the product
+      |U_3 - U_6| |U_6| instead of the ratio is off by a factor U^2 = 2e-3.
+    * The true error: against nested adaptive quadrature (epsrel 1e-11).  Convergence is
+      geometric, U_6's own error (4e-9) is 1.1e-6 of U_3's (measured), so estimate / true
+      error = 1 to rel = 1e-4."""
+    n = 3
+    tan_theta, alpha, mu_w, e, c = 0.5, 0.4, 0.25, 0.6, 0.5
+    HW = (tan_theta - alpha) / mu_w
+    est = heap.exact_G_quadrature_error(tan_theta, alpha, mu_w, HW, e, c, n)
+    Un = heap.depth_averaged_velocity_exact_G(30.0, tan_theta, alpha, mu_w, HW, e, c, n)
+    U2n = heap.depth_averaged_velocity_exact_G(30.0, tan_theta, alpha, mu_w, HW, e, c, 2 * n)
+    assert est == pytest.approx(abs(Un - U2n) / abs(U2n), rel=1e-9)
+    U_ref = _exact_G_U_adaptive(tan_theta, alpha, mu_w, HW, e, c)
+    U1 = heap.depth_averaged_velocity_exact_G(1.0, tan_theta, alpha, mu_w, HW, e, c, n)
+    assert est == pytest.approx(abs(U1 - U_ref) / U_ref, rel=1e-4)
+    assert 1e-3 < est < 1e-2            # visibly unconverged at n = 3, so the checks above bite
+
+
+# Each bad input is refused by its own check, with its own allowed range and outcome (a later
+# check would reject most of them too, but with another message or as no_flow/beyond the limit).
+# The allowed texts are the ones check_heap_inputs documents for each check.
+RANGE = "0 < inclination < 90 deg"
+BAD_INPUTS = [
+    (dict(restitution=0.0), "restitution", "0 < e < 1", "invalid_input"),         # elastic limit e = 0 excluded
+    (dict(restitution=1.0), "restitution", "0 < e < 1", "invalid_input"),
+    (dict(restitution="x"), "restitution", "a real number", "invalid_input"),
+    (dict(inclination_deg=0.0), "inclination_deg", RANGE, "invalid_input"),
+    (dict(inclination_deg=90.0), "inclination_deg", RANGE, "invalid_input"),
+    (dict(inclination_deg=95.0), "inclination_deg", RANGE, "invalid_input"),
+    (dict(inclination_deg=math.nan), "inclination_deg", RANGE, "invalid_input"),
+    (dict(inclination_deg=None), "inclination_deg", "a real number", "invalid_input"),
+    (dict(width_over_d="wide"), "width_over_d", "a real number", "invalid_input"),
+    (dict(alpha=0.0), "alpha", "a finite number > 0", "invalid_input"),
+    (dict(alpha=math.nan), "alpha", "a finite number > 0", "invalid_input"),
+    (dict(chain_constant=math.inf), "chain_constant", "a finite number > 0", "invalid_input"),
+]
+
+
+@pytest.mark.parametrize("kwargs,key,allowed,outcome", BAD_INPUTS,
+                         ids=[f"{k}={v!r}" for kw, *_ in BAD_INPUTS for k, v in kw.items()])
+def test_each_bad_input_has_its_own_message(kwargs, key, allowed, outcome):
+    args = dict(inclination_deg=25.0, width_over_d=100.0) | kwargs
+    with pytest.raises(heap.HeapInputError) as err:
+        heap.check_heap_inputs(**args)
+    assert (err.value.key, err.value.allowed, err.value.outcome) == (key, allowed, outcome)
+    assert str(err.value).startswith(f"{key} = {kwargs[key]!r} is out of range; allowed: {allowed}.")
+    with pytest.raises(heap.HeapInputError, match=key):      # report mode raises these too
+        heap.solve_heap(**args, on_invalid="report")
+
+
+def test_alpha_at_the_dense_limit_leaves_no_inclination():
+    """alpha = tan(theta_max) exactly: (50) needs tan(theta) > alpha, (57) tan(theta) <= tan(theta_max);
+    no inclination satisfies both, so alpha itself is refused (the boundary is the code's own
+    tan_theta_max, so that the comparison is exact)."""
+    tmax = float(heap.tan_theta_max(0.6))
+    with pytest.raises(heap.HeapInputError) as err:
+        heap.check_heap_inputs(30.0, 100.0, alpha=tmax, restitution=0.6)
+    assert err.value.key == "alpha" and err.value.allowed.startswith("alpha < tan_theta_max")
+    heap.check_heap_inputs(30.0, 100.0, alpha=0.99 * tmax, restitution=0.6)   # tan 30 deg = 0.5774: in range
+
+
+def test_no_flow_at_and_below_the_yield_ratio():
+    """tan(theta) = alpha gives H = 0 from (50): no flow, the lower bound is exclusive.  A small
+    positive inclination (0.5 deg, tan = 0.0087 < alpha = 0.4) is no flow too, not an invalid input."""
+    alpha = math.tan(math.radians(25.0))                   # so that tan(theta) == alpha exactly
+    with pytest.raises(heap.HeapInputError) as err:
+        heap.check_heap_inputs(25.0, 100.0, alpha=alpha)
+    assert err.value.key == "inclination_deg" and err.value.outcome == "no_flow"
+    r = heap.solve_heap(0.5, 100.0, on_invalid="report")
+    assert r["outcome"] == "no_flow" and math.isnan(r["H_over_d"])
+
+
+def test_on_invalid_must_be_raise_or_report():
+    with pytest.raises(ValueError, match="on_invalid must be 'raise' or 'report'"):
+        heap.solve_heap(25.0, 100.0, on_invalid="ignore")
+
+
+def test_report_mode_keeps_tan_theta_max():
+    """A no-flow or beyond-the-limit result still carries tan(theta_max) of (57): 0.58 at e = 0.6,
+    the number the paper's text quotes (to its two digits: abs 5e-3)."""
+    for deg in (20.0, 31.0):
+        r = heap.solve_heap(deg, 100.0, on_invalid="report")
+        assert r["outcome"] in ("no_flow", "beyond_dense_limit")
+        assert r["tan_theta_max"] == pytest.approx(0.58, abs=5e-3)
+
+
+@pytest.mark.parametrize("e", [1.5, -0.5])
+def test_restitution_outside_the_theory_is_refused_before_any_formula(e):
+    """e outside (0, 1) is refused with the restitution message, and nothing is evaluated at it
+    first: (57) at e = 1.5 is the root of a negative number (a RuntimeWarning, an error here)."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(heap.HeapInputError) as err:
+            heap.solve_heap(25.0, 100.0, restitution=e, on_invalid="report")
+    assert err.value.key == "restitution" and err.value.allowed == "0 < e < 1"

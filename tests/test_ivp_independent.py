@@ -244,6 +244,33 @@ def test_ivp_from_the_solved_base_state_reproduces_H_and_U(model, solved, case):
     assert abs(top_residuals(model, x, th)[0]) < 1e-5
 
 
+@pytest.mark.parametrize("case", PLAIN_IVP_CASES, ids=_ids(PLAIN_IVP_CASES))
+def test_flow_rate_is_the_integral_of_u_over_the_holdup(model, solved, case):
+    """The flow rate (volume flux per unit width, d (g d)^1/2) q = int_0^H u nu dy = int_0^hold-up u dV
+    (eq. 35: dV/dy = nu), integrated as an extra state dq/dV = u of the IVP of the test above.
+
+    Independent source: the independent right-hand side and DOP853 (rtol 1e-12), from the solved
+    base state.  Tolerance RTOL_HU (1e-6), for the same reason as H and U: q is the integral of
+    u like U, and differs by the same base-state errors grown through the saddle (measured
+    4.7e-10, 3.1e-8, 3.5e-8), while int nu^2 dy, int u Q dy or int u/nu dy in its place differ
+    by 17 % to 200 %.
+    """
+    sol = _converged(solved[case], case)
+    th = math.radians(case[0])
+    pr = sol.profiles
+    x0 = [pr[k][0] for k in ("S", "u", "nu", "Q", "T")] + [0.0, 0.0, 0.0]
+
+    def rhs(V, x, th, e, c):                # (S, u, nu, Q, T, y, Iu) and q = int u dV
+        return list(model["rhs_V"](V, x[:7], th, e, c)) + [x[1]]
+
+    r = solve_ivp(rhs, (0.0, float(case[1])), x0, method="DOP853", rtol=RTOL_IVP, atol=ATOL_IVP,
+                  args=(th, E, C), events=_leave_range)
+    assert r.status == 0 and np.all(np.isfinite(r.y[:, -1])), r.message
+    q = r.y[7, -1]
+    assert abs(sol.flow_rate / q - 1) < RTOL_HU, (sol.flow_rate, q)
+    assert sol.summary()["flow_rate"] == sol.flow_rate
+
+
 @pytest.mark.parametrize("case", CASES, ids=_ids(CASES))
 def test_multiple_shooting_reproduces_H_and_U(model, solved, case):
     """Multiple shooting with solve_ivp (independent RHS and conditions): H and U to 1e-6.
