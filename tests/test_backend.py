@@ -202,3 +202,32 @@ def test_dispatch_types():
     assert isinstance(ct.effective_restitution(s, 0.25), ca.SX)
     assert isinstance(rh.stress_ratio_core(s, 0.5, 3.0), ca.SX)
     assert math.isclose(float(ca.Function("f", [s], [bk.softplus(s, 0.0)])(-1.0)), 0.0)
+
+
+def test_sharp_step_is_one_from_zero_on_in_both_backends():
+    """width = 0: the Heaviside step with H(0) = 1 (x >= 0), on numpy and on CasADi."""
+    from kinetic_bvp import backend as bk
+    x = np.array([-1.0, -1e-300, 0.0, 1e-300, 2.0])
+    want = np.array([0.0, 0.0, 1.0, 1.0, 1.0])
+    with np.errstate(all="raise"):                    # no 0/0 on the way
+        assert np.array_equal(bk.smooth_step(x, 0), want)
+    xs = ca.SX.sym("x")
+    f = ca.Function("f", [xs], [bk.smooth_step(xs, 0)])
+    assert np.array_equal([float(f(v)) for v in x], want)
+    assert np.array_equal(bk.smooth_step_derivative(x, 0), 0 * x)
+
+
+def test_dual_functions_carry_the_numpy_name():
+    from kinetic_bvp import backend as bk
+    for name in ("sqrt", "exp", "log", "log1p", "tanh", "cos", "sin", "tan"):
+        f = getattr(bk, name)
+        assert f.__name__ == name and name in f.__doc__ and "CasADi" in f.__doc__
+
+
+def test_softplus_is_max_at_width_zero_and_the_log_form_otherwise():
+    from kinetic_bvp import backend as bk
+    x = np.array([-30.0, -1.0, 0.0, 0.5, 30.0])
+    with np.errstate(divide="raise", invalid="raise"):     # no 0/0 or -|0|/0 at width 0
+        assert np.array_equal(bk.softplus(x, 0), np.maximum(x, 0))
+        for w in (1.0, 0.02):
+            assert np.allclose(bk.softplus(x, w), w * np.logaddexp(0, x / w), rtol=1e-14, atol=0)

@@ -179,3 +179,11 @@ def test_scan_refines_the_first_sign_change(monkeypatch):
     width = _dx() / 32 ** 3                                # the final bracket
     assert abs(got - 0.2) <= 0.5 * width + 1e-15
     assert len(grids) == 1 + 3 and all(len(g) == 33 for g in grids[1:])
+
+
+def test_a_dead_first_trajectory_does_not_fake_a_sign_change(monkeypatch):
+    """Dead shots (NaN) below 0.05, then a single root at 0.3: the sign change is looked for
+    between neighbouring live shots only."""
+    _scripted(monkeypatch, lambda g: np.where(g < 0.05, np.nan, g - 0.3))
+    got = gs.find_top_fraction(_theta(*CASE), OPTS, n_grid=40, rounds=2)
+    assert abs(got - 0.3) <= 0.5 * _dx() / 32 ** 3 + 1e-15

@@ -96,3 +96,8 @@ def test_bounds_keep_the_states_physical(transformed):
         assert ub[2] == NU_S and lb[4] == 0.0
         assert np.all(np.isinf(np.delete(lb, [2, 4]))) and np.all(np.isinf(np.delete(ub, 2)))
     assert bvp.lbp[0] > 0                                   # the depth H stays positive
+
+
+def test_the_default_bvp_uses_the_transformed_states():
+    """make_bvp's documented default: states (S, u, chi, Q, ln T, V)."""
+    assert list(inc.make_bvp(OPTS).x_names) == list(inc.TRANSFORMED_NAMES)
