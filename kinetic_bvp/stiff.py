@@ -343,7 +343,7 @@ class Workspace:
                 and float(np.max(np.abs(g))) <= 10 * self.newton_tol
             status = st.get("return_status") or ("success" if st.get("success") else "not converged")
             if st.get("success", False) and not ok:
-                status += " (residual too large)"
+                status += " (residual too large)" if np.all(np.isfinite(g)) else " (but the residual is not finite)"
             return w, ok, status, int(st.get("iter_count", -1))
         opts = {"ipopt.tol": self.ipopt_tol, "ipopt.constr_viol_tol": self.ipopt_tol,
                 "ipopt.max_iter": self.ipopt_max_iter, "ipopt.mumps_scaling": 0}
@@ -351,15 +351,15 @@ class Workspace:
         lb, ub = col.bounds(xs, ps)
         try:
             w = np.array(solver(x0=w0, p=P, lbg=0, ubg=0, lbx=lb, ubx=ub)["x"]).ravel()
-        except RuntimeError:
-            w = np.full_like(w0, np.nan)
+        except RuntimeError as err:     # its stats would be an earlier call's: report the error
+            return np.full_like(w0, np.nan), False, "failed: " + (str(err).strip().splitlines() or ["?"])[-1][:200], 0
         st = solver.stats()
         g = np.array(col.g_fun(w, P)).ravel()
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(g))) \
             and float(np.max(np.abs(g))) <= 10 * max(self.ipopt_tol, self.newton_tol)
         status = st.get("return_status", "?")
         if st.get("success", False) and not ok:
-            status += " (residual too large)"
+            status += " (residual too large)" if np.all(np.isfinite(g)) else " (but the residual is not finite)"
         return w, ok, status, int(st.get("iter_count", -1))
 
 

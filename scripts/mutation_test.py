@@ -94,7 +94,7 @@ TESTS = {
     "solution.py": ["test_incline", "test_guards", "test_ivp_independent"],
     "solver.py": ["test_solver_paths", "test_incline", "test_guards", "test_ivp_independent",
                   "test_collocation"],
-    "stiff.py": ["test_stiff"],
+    "stiff.py": ["test_stiff_parts", "test_stiff"],
     "sweep.py": ["test_sweep", "test_inputs", "test_outcomes"],
 }
 

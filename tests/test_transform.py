@@ -91,13 +91,24 @@ def test_bounds_keep_the_states_physical(transformed):
     lb, ub = np.asarray(bvp.lbx, float), np.asarray(bvp.ubx, float)
     assert lb[2] == 0.0
     if transformed:
-        assert np.all(np.isinf(np.delete(lb, 2))) and np.all(np.isinf(ub))
+        assert np.all(np.delete(lb, 2) == -np.inf) and np.all(ub == np.inf)
     else:
         assert ub[2] == NU_S and lb[4] == 0.0
-        assert np.all(np.isinf(np.delete(lb, [2, 4]))) and np.all(np.isinf(np.delete(ub, 2)))
+        assert np.all(np.delete(lb, [2, 4]) == -np.inf) and np.all(np.delete(ub, 2) == np.inf)
     assert bvp.lbp[0] > 0                                   # the depth H stays positive
 
 
 def test_the_default_bvp_uses_the_transformed_states():
     """make_bvp's documented default: states (S, u, chi, Q, ln T, V)."""
     assert list(inc.make_bvp(OPTS).x_names) == list(inc.TRANSFORMED_NAMES)
+
+
+def test_theta_vector_defaults_are_the_case_file_defaults():
+    """theta_vector's top_pressure and top_flux_coefficient defaults are those a case file gets
+    (docs/inputs.md: 0.037 of eq. (39), 1 of eq. (41)), and the order is PARAMETER_NAMES'."""
+    from kinetic_bvp import config as cfg
+    case = cfg.resolve({"scene": "incline", "inclination_deg": 25.0, "holdup": 5.0})[0]
+    got = inc.theta_vector(25.0, 5.0, case["restitution"], case["chain_constant"], case["bumpiness"])
+    assert np.array_equal(got, cfg.theta_of(case))
+    assert got[mdl.PARAMETER_NAMES.index("top_pressure")] == 0.037
+    assert got[mdl.PARAMETER_NAMES.index("top_flux_coefficient")] == 1.0
