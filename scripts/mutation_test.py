@@ -76,7 +76,7 @@ TESTS = {
     "constitutive.py": ["test_derivations", "test_backend", "test_boundary_independent",
                         "test_ivp_independent", "test_heap"],
     "envelope.py": ["test_envelope"],
-    "figures.py": ["test_commands"],
+    "figures.py": ["test_figure_content", "test_commands"],
     "fit.py": ["test_fit"],
     "guess.py": ["test_guess_independent", "test_guess", "test_incline", "test_ivp_independent"],
     "heap.py": ["test_heap", "test_inputs", "test_outcomes"],
