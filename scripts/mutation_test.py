@@ -77,7 +77,7 @@ TESTS = {
                         "test_ivp_independent", "test_heap"],
     "envelope.py": ["test_envelope"],
     "figures.py": ["test_figure_content", "test_commands"],
-    "fit.py": ["test_fit"],
+    "fit.py": ["test_fit_checks", "test_fit", "test_sensitivity"],
     "guess.py": ["test_guess_independent", "test_guess", "test_incline", "test_ivp_independent"],
     "heap.py": ["test_heap", "test_inputs", "test_outcomes"],
     "heap_figures.py": ["test_heap", "test_commands"],
@@ -92,8 +92,8 @@ TESTS = {
     "runner.py": ["test_outcomes", "test_commands"],
     "sensitivity.py": ["test_sensitivity"],
     "solution.py": ["test_incline", "test_guards", "test_ivp_independent"],
-    "solver.py": ["test_solver_paths", "test_incline", "test_guards", "test_ivp_independent",
-                  "test_collocation"],
+    "solver.py": ["test_solver_control", "test_solver_paths", "test_incline", "test_guards",
+                  "test_ivp_independent", "test_collocation", "test_outcomes"],
     "stiff.py": ["test_stiff_parts", "test_stiff"],
     "sweep.py": ["test_sweep", "test_inputs", "test_outcomes"],
 }
@@ -823,9 +823,9 @@ class Runner:
                   + ", ".join(bad), flush=True)
         return keep, desel, secs, by_line, durations
 
-    def run_one(self, m: Mutant, tests, desel, timeout, selected="all"):
+    def run_one(self, m: Mutant, tests, desel, timeout, selected="all", record=True):
         if tests is None:            # no test executes the mutated statement: it survives
-            return self.record(m, "survived", 0.0, "", "none")
+            return self.record(m, "survived", 0.0, "", "none", write=record)
         d = self.acquire()
         target = d / PACKAGE / m.module
         original = (self.snapshot / PACKAGE / m.module).read_text(encoding="utf-8")
@@ -847,12 +847,14 @@ class Runner:
         else:
             bad = failed_ids(out)
             status, first = "killed", (bad[0] if bad else f"exit {rc}")
-        return self.record(m, status, secs, first, selected)
+        return self.record(m, status, secs, first, selected, write=record)
 
-    def record(self, m, status, secs, first, selected):
+    def record(self, m, status, secs, first, selected, write=True):
         row = {"id": m.id, "module": m.module, "line": m.line, "col": m.col, "kind": m.kind,
                "mutation": m.mutation, "status": status, "seconds": f"{secs:.1f}",
                "failed_test": first, "source": m.source, "tests_run": selected}
+        if not write:
+            return row
         with self.lock:
             self.writer.writerow(row)
             self.fh.flush()
@@ -948,6 +950,9 @@ def main(argv=None):
     ap.add_argument("--run-unexecuted", action="store_true",
                     help="run the whole subset for a mutant in a function that no test executes "
                     "(default: it survives without a run)")
+    ap.add_argument("--confirm-survivors", action="store_true",
+                    help="run a mutant that survived its selected tests again on the whole subset "
+                    "(exact verdicts; without it a score is a lower bound, see docs/mutation.md)")
     ap.add_argument("--no-zygote", action="store_true",
                     help="start `python -m pytest` afresh for every run instead of forking it from a "
                     "process that has the libraries imported")
@@ -1076,7 +1081,16 @@ def main(argv=None):
                     stop.set()
                     return None
                 sel, label = tests_for(m)
-                return runner.run_one(m, sel, desel, timeout, label)
+                row = runner.run_one(m, sel, desel, timeout, label, record=not args.confirm_survivors)
+                if args.confirm_survivors:
+                    if row["status"] == "survived" and label != "all":
+                        # a kill the selection can miss: a module-scoped fixture or a cache filled by
+                        # another test (coverage credits the code to that test only)
+                        row = runner.run_one(m, tests, desel, timeout, "all (confirmed)")
+                    else:
+                        runner.record(m, row["status"], float(row["seconds"]), row["failed_test"],
+                                      row["tests_run"])
+                return row
 
             with ThreadPoolExecutor(max_workers=args.jobs) as pool:
                 list(pool.map(job, todo))
