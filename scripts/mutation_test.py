@@ -86,7 +86,7 @@ TESTS = {
     "jacobian.py": ["test_jacobian"],
     "model.py": ["test_material_independent", "test_derivations", "test_backend",
                  "test_boundary_independent", "test_ivp_independent", "test_incline"],
-    "reference.py": ["test_heap", "test_incline"],
+    "reference.py": ["test_reference", "test_figure_content"],
     "rheology.py": ["test_derivations", "test_backend", "test_ivp_independent", "test_heap",
                     "test_incline"],
     "runner.py": ["test_outcomes", "test_commands"],
