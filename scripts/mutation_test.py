@@ -82,7 +82,7 @@ TESTS = {
     "heap.py": ["test_heap", "test_inputs", "test_outcomes"],
     "heap_figures.py": ["test_heap", "test_commands"],
     "incline.py": ["test_transform", "test_incline", "test_ivp_independent"],
-    "io.py": ["test_inputs", "test_sweep", "test_incline", "test_commands"],
+    "io.py": ["test_io", "test_inputs", "test_sweep", "test_incline", "test_commands"],
     "jacobian.py": ["test_jacobian"],
     "model.py": ["test_material_independent", "test_derivations", "test_backend",
                  "test_boundary_independent", "test_ivp_independent", "test_incline"],
@@ -95,7 +95,7 @@ TESTS = {
     "solver.py": ["test_solver_control", "test_solver_paths", "test_incline", "test_guards",
                   "test_ivp_independent", "test_collocation", "test_outcomes"],
     "stiff.py": ["test_stiff_parts", "test_stiff"],
-    "sweep.py": ["test_sweep", "test_inputs", "test_outcomes"],
+    "sweep.py": ["test_sweep_rules", "test_inputs", "test_sweep", "test_outcomes"],
 }
 
 MESSAGE_NAMES = {"msg", "message", "messages", "shown", "why", "where", "reason", "hint", "note",
@@ -489,15 +489,25 @@ for name in ("numpy", "scipy", "scipy.integrate", "scipy.optimize", "scipy.inter
     except Exception:
         pass
 import pytest
-out = sys.stdout
-sys.path.pop(0)                   # the helpers folder: never visible to the tests
-base_path = list(sys.path)
-for line in sys.stdin:
+
+
+def serve():
+    out = sys.stdout
+    sys.path.pop(0)                   # the helpers folder: never visible to the tests
+    base_path = list(sys.path)
+    for line in sys.stdin:
+        serve_one(line, out, base_path)
+
+
+def serve_one(line, out, base_path):
     req = json.loads(line)
     pid = os.fork()
     if pid == 0:
         try:
             os.setsid()
+            null = os.open(os.devnull, os.O_RDONLY)      # the request pipe is not the test's stdin
+            os.dup2(null, 0)
+            os.close(null)
             fd = os.open(req["out"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
             os.dup2(fd, 1)
             os.dup2(fd, 2)
@@ -522,6 +532,12 @@ for line in sys.stdin:
     code = os.waitstatus_to_exitcode(status)
     out.write(json.dumps({"rc": code}) + "\n")
     out.flush()
+
+
+# A spawned multiprocessing worker (a sweep's ProcessPoolExecutor) runs this file again as
+# __mp_main__: only the real zygote serves requests, or a worker would read the next one.
+if __name__ == "__main__":
+    serve()
 """
 
 

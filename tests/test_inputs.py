@@ -301,3 +301,124 @@ def test_heap_chain_length_at_a_stress_ratio_is_eq24_at_the_G_of_eq25():
         G = rh.G_core_from_stress_ratio(e, c, sp)
         assert math.isclose(float(heap.chain_length_at_stress_ratio(sp, e)), float(rh.chain_length_core(e, c, G)),
                             rel_tol=1e-10)
+
+
+# --- io/sweep input messages ---
+# Malformed sweep specs, each refused with a message naming the key, the value and what is allowed;
+# ranges at their boundaries; the case cap at its boundary (mutants of sweep.py that survived the
+# suite: docs/mutation.md, "sweep.py").  test_sweep_rules.py has the sweep runs.
+INLINE = {"scene": "incline", "name": "s", "inclination_deg": 22, "holdup": 3}
+
+
+@pytest.mark.parametrize("extra,message", [
+    ({"vary": {"holdup": []}}, "vary.holdup is an empty list"),
+    ({"vary": {"holdup": {"start": 2, "stop": 3, "num": 0}}}, "vary.holdup.num = 0 must be a positive integer"),
+    ({"vary": {"holdup": {"start": 2, "stop": 3, "num": True}}}, "vary.holdup.num = True must be a positive integer"),
+    ({"vary": {"holdup": {"start": 2, "stop": 3, "num": 2.5}}}, "vary.holdup.num = 2.5 must be a positive integer"),
+    ({"vary": {"holdup": {"start": 2, "stop": 3, "num": "3"}}}, "vary.holdup.num = '3' must be a positive integer"),
+    ({"vary": {"holdup": {"start": 1, "stop": 5, "step": 0}}}, "vary.holdup: step 0 does not lead from 1 to 5"),
+    ({"vary": {"holdup": {"start": 5, "stop": 1, "step": 1}}}, "vary.holdup: step 1 does not lead from 5 to 1"),
+    ({"vary": {"holdup": {"start": 1, "stop": 5, "step": -1}}}, "vary.holdup: step -1 does not lead from 1 to 5"),
+    ({"mode": "Zip", "vary": {"holdup": [2]}}, "mode = 'Zip' is not allowed: choose 'grid' (cartesian) or 'zip'"),
+    ({"mode": "cartesian", "vary": {"holdup": [2]}}, "mode = 'cartesian' is not allowed"),
+    ({"mode": 3, "vary": {"holdup": [2]}}, "mode = 3 is not allowed"),
+    ({"vary": {"": [2]}}, "vary key '' must be a case key (dotted keys reach into blocks)"),
+    ({"vary": {1: [2]}}, "vary key 1 must be a case key"),
+    ({"name": "../x", "base": str(CONFIGS / "fig1_22deg.yaml")}, "name = '../x' cannot name an output folder"),
+    ({"base": None}, "base = None: give a case file path or an inline case mapping"),
+    ({"base": [INLINE]}, "base = [{"),
+    ({"vary": [1]}, "vary = [1] must be a mapping of case keys to lists or ranges"),
+    ({"vary": {"holdup": {"start": 2, "stop": 3}}},
+     "vary.holdup = {'start': 2, 'stop': 3}: a range is {start, stop, num} or {start, stop, step}"),
+    ({"description": 3}, "description = 3 must be text"),
+])
+def test_malformed_sweep_entries_are_refused_with_their_message(extra, message):
+    with pytest.raises(cfg.CaseError) as ei:
+        sweep.expand(dict({"base": INLINE}, **extra))
+    assert str(ei.value).startswith("sweep spec: " + message)
+
+
+def test_a_sweep_without_a_base_is_refused():
+    with pytest.raises(cfg.CaseError, match=r"^sweep spec: a sweep needs 'base': a case file path or an inline"):
+        sweep.expand({"vary": {"holdup": [2]}})
+    with pytest.raises(cfg.CaseError, match=r"a sweep spec is a mapping with 'base' and 'vary', not list$"):
+        sweep.expand([{"base": INLINE}])
+    assert len(sweep.expand({"base": INLINE, "description": "Fig. 1, 22 deg"})) == 1
+
+
+def test_a_sweep_file_that_is_not_a_mapping_is_refused(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("- base: configs/fig1_22deg.yaml\n- vary: {holdup: [2]}\n")
+    with pytest.raises(cfg.CaseError, match=r"s\.yaml: a sweep file is a mapping with 'base' and 'vary'$"):
+        sweep.expand(f)
+
+
+def test_a_relative_base_is_found_beside_the_sweep_file(tmp_path, monkeypatch):
+    (tmp_path / "specs").mkdir()
+    (tmp_path / "specs" / "case.yaml").write_text(HEAP.read_text())
+    (tmp_path / "specs" / "s.yaml").write_text("base: case.yaml\nvary:\n  width_over_d: [50]\n")
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    cases = sweep.expand(Path("..") / "specs" / "s.yaml")
+    assert len(cases) == 8 and {c.case["width_over_d"] for c in cases} == {50}
+    assert cases[0].case["name"] == "heap_fig3"
+
+
+def test_an_inline_base_is_named_after_the_sweep(tmp_path):
+    """An inline base without a name takes the sweep's: its `name`, else the file's stem
+    (sanitised), else 'sweep'; a name of its own wins."""
+    inline = {k: v for k, v in INLINE.items() if k != "name"}
+    f = tmp_path / "my sweep (v2).yaml"
+    f.write_text(f"base: {json.dumps(inline)}\nvary:\n  holdup: [2]\n")
+    assert sweep.expand(f)[0].case["name"] == "my_sweep__v2_"
+    assert sweep.expand({"base": inline, "name": "runs-7"})[0].case["name"] == "runs-7"
+    assert sweep.expand({"base": inline})[0].case["name"] == "sweep"
+    assert sweep.expand({"base": INLINE, "name": "runs-7"})[0].case["name"] == "s"
+
+
+def test_one_value_ranges():
+    for vary in ({"start": 2, "stop": 3, "num": 1}, {"start": 2, "stop": 2, "step": 0.5}):
+        assert [c.case["holdup"] for c in sweep.expand({"base": INLINE, "vary": {"holdup": vary}})] == [2.0]
+
+
+def test_a_descending_step_range():
+    cases = sweep.expand({"base": INLINE, "vary": {"holdup": {"start": 5, "stop": 3, "step": -1}}})
+    assert [c.case["holdup"] for c in cases] == [5.0, 4.0, 3.0]
+
+
+def test_the_stop_of_a_step_range_is_included_within_a_millionth_of_the_step():
+    """docs/sweeps.md: 'stop included (to 1e-6 step)'."""
+    def holdups(stop):
+        return [c.case["holdup"] for c in sweep.expand({"base": INLINE, "vary": {"holdup": {
+            "start": 1, "stop": stop, "step": 1}}})]
+    assert holdups(1.9999995) == [1.0, 2.0]
+    assert holdups(1.99999895) == [1.0]
+
+
+@pytest.mark.parametrize("mode,vary,more,refusal", [
+    ("grid", {"holdup": {"start": 1, "stop": 5, "step": 1}}, {"holdup": {"start": 1, "stop": 6, "step": 1}},
+     r"(would create 6 cases: at most 5|gives 6 values, more than the cap of 5 cases)"),
+    ("grid", {"holdup": {"start": 1, "stop": 5, "num": 5}}, {"holdup": {"start": 1, "stop": 5, "num": 6}},
+     r"vary\.holdup\.num = 6 exceeds the cap of 5 cases \(--max-cases raises it\)"),
+    ("grid", {"holdup": [1, 2, 3, 4, 5]}, {"holdup": [1, 2, 3, 4, 5, 6]}, "the sweep would create 6 cases: at most 5"),
+    ("zip", {"holdup": [1, 2, 3, 4, 5], "inclination_deg": [21, 22, 23, 24, 25]},
+     {"holdup": [1, 2, 3, 4, 5, 6], "inclination_deg": [21, 22, 23, 24, 25, 26]}, "creates more than 5 cases"),
+])
+def test_a_sweep_of_exactly_max_cases_is_allowed_and_one_more_is_refused(mode, vary, more, refusal):
+    assert len(sweep.expand({"base": INLINE, "mode": mode, "vary": vary}, max_cases=5)) == 5
+    with pytest.raises(cfg.CaseError, match=refusal):
+        sweep.expand({"base": INLINE, "mode": mode, "vary": more}, max_cases=5)
+
+
+def test_a_range_beyond_the_cap_is_refused_with_its_count_before_it_is_built():
+    with pytest.raises(cfg.CaseError, match=r"^sweep spec: vary\.holdup: step 1 from 1 to 7 gives 7 values, more than "
+                                            r"the cap of 5 cases \(--max-cases raises it\)$"):
+        sweep.expand({"base": INLINE, "vary": {"holdup": {"start": 1, "stop": 7, "step": 1}}}, max_cases=5)
+    with pytest.raises(cfg.CaseError, match=r"^sweep spec: vary\.holdup\.num = 20000 exceeds the cap of 10000 cases"):
+        sweep.expand({"base": INLINE, "vary": {"holdup": {"start": 1, "stop": 5, "num": 20000}}})
+
+
+def test_a_step_range_with_float_noise_is_counted_as_its_values():
+    """(1.6 - 1)/0.1 + 1 = 7.000000000000001: seven values, allowed under a cap of 7."""
+    cases = sweep.expand({"base": INLINE, "vary": {"holdup": {"start": 1, "stop": 1.6, "step": 0.1}}}, max_cases=7)
+    assert [c.case["holdup"] for c in cases] == [1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6]
