@@ -636,7 +636,9 @@ def read_coverage(data_dir: Path, module: str):
         p = Path(f)
         if p.name == module and p.parent.name == PACKAGE:
             for ln, ctxs in data.contexts_by_lineno(f).items():
-                by_line.setdefault(ln, set()).update(c for c in ctxs if c)
+                # "" (no test running: imports, collection) is kept as a marker: a function body
+                # run at import time, e.g. by a module-level call, was executed, by no one test
+                by_line.setdefault(ln, set()).update(c if c else "" for c in ctxs)
     return by_line
 
 
@@ -1078,6 +1080,8 @@ def main(argv=None):
                 sel = set()
                 for ln in range(first, last + 1):
                     sel |= by_line.get(ln, set())
+                if "" in sel:                 # run at import or collection time: any test may see it
+                    return tests, "all"
                 sel = {n for n in sel if n not in failing and n.split("::", 1)[0] in file_order}
                 if not sel:
                     return None if not args.run_unexecuted else tests, "none" if not args.run_unexecuted else "all"
