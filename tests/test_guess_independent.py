@@ -187,3 +187,14 @@ def test_a_dead_first_trajectory_does_not_fake_a_sign_change(monkeypatch):
     _scripted(monkeypatch, lambda g: np.where(g < 0.05, np.nan, g - 0.3))
     got = gs.find_top_fraction(_theta(*CASE), OPTS, n_grid=40, rounds=2)
     assert abs(got - 0.3) <= 0.5 * _dx() / 32 ** 3 + 1e-15
+
+
+def test_a_trajectory_that_leaves_the_physical_range_stays_dead(monkeypatch):
+    """A right-hand side that drives nu past the singularity (finite all the way) must give a
+    dead (all-NaN) trajectory: once out of (0, nu_singular), always out."""
+    def fake_rhs(x, theta, opts):
+        one = np.ones_like(x[2])
+        return [0 * one, 0 * one, -one, 0 * one, 0 * one, 0 * one], None   # nu grows downwards
+    monkeypatch.setattr(gs.mdl, "rhs_y", fake_rhs)
+    r, x, _, _ = gs.shoot_from_top(np.array([0.5]), _theta(*CASE), OPTS, 100)
+    assert np.all(np.isnan(x[:, 0])) and np.isnan(r[0])
