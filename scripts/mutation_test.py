@@ -41,6 +41,7 @@ import argparse
 import ast
 import copy
 import csv
+import json
 import math
 import os
 import random
@@ -551,7 +552,6 @@ class Zygote:
         self.tmp = folder / ".zygote_out.txt"
 
     def run(self, folder, args, env, timeout):
-        import json
         req = {"args": list(args), "cwd": str(folder), "env": env, "out": str(self.tmp)}
         self.p.stdin.write(json.dumps(req) + "\n")
         self.p.stdin.flush()
@@ -597,28 +597,25 @@ def statement_spans(path: Path):
     module is imported (False: module and class bodies, a def's decorators and default arguments).
     Import-time code is recorded under whichever test imported the module first, so its mutants
     always run the whole subset."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
     spans = {}
 
-    def visit(node, runtime):
-        for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.stmt):
-                first, last = child.lineno, child.end_lineno
-                body = getattr(child, "body", None)
-                if isinstance(body, list) and body:       # compound: its header only
-                    deco = getattr(child, "decorator_list", [])
-                    first = min([first] + [d.lineno for d in deco])
-                    last = max(first, body[0].lineno - 1)
-                for ln in range(first, last + 1):
-                    old = spans.get(ln)
-                    if old is None or (last - first) < (old[1] - old[0]):
-                        spans[ln] = (first, last, runtime)
-                inner = runtime or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef))
-                for field_name in ("body", "orelse", "finalbody", "handlers", "cases"):
-                    for sub in getattr(child, field_name, []) or []:
-                        wrap = ast.Module(body=[sub], type_ignores=[]) if isinstance(sub, ast.stmt) else sub
-                        visit(wrap, inner)
-    visit(tree, False)
+    def visit(stmts, runtime):
+        for st in stmts:
+            first, last = st.lineno, st.end_lineno
+            body = getattr(st, "body", None)
+            if isinstance(body, list) and body:           # compound: its header only
+                first = min([first] + [d.lineno for d in getattr(st, "decorator_list", [])])
+                last = max(first, body[0].lineno - 1)
+            for ln in range(first, last + 1):
+                old = spans.get(ln)
+                if old is None or (last - first) < (old[1] - old[0]):
+                    spans[ln] = (first, last, runtime)
+            inner = runtime or isinstance(st, (ast.FunctionDef, ast.AsyncFunctionDef))
+            for name in ("body", "orelse", "finalbody"):
+                visit(getattr(st, name, None) or [], inner)
+            for block in getattr(st, "handlers", None) or getattr(st, "cases", None) or []:
+                visit(block.body, inner)                  # except handlers, match cases
+    visit(ast.parse(path.read_text(encoding="utf-8")).body, False)
     return spans
 
 
@@ -817,7 +814,6 @@ class Runner:
                 finally:
                     site.unlink()
                 try:
-                    import json
                     durations = json.loads((covdir / "durations.json").read_text(encoding="utf-8"))
                     by_line = read_coverage(covdir, module)
                 except (OSError, ValueError) as exc:

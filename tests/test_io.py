@@ -11,6 +11,7 @@ import subprocess
 
 import pytest
 
+from _procs import running
 from kinetic_bvp import io as kio
 
 
@@ -143,12 +144,6 @@ def test_a_bad_name_is_refused_naming_only_the_bad_characters():
 
 
 # --------------------------------------------------------------------------- temporary files
-def _alive_and_not_zombie(pid):
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_temporary_files_of_another_live_process_are_kept_and_it_is_not_signalled(tmp_path):
@@ -163,7 +158,7 @@ def test_temporary_files_of_another_live_process_are_kept_and_it_is_not_signalle
         assert live.read_text() == "in flight"
         with pytest.raises(subprocess.TimeoutExpired):
             child.wait(timeout=0.3)           # still running: no signal reached it
-        assert _alive_and_not_zombie(child.pid)
+        assert running(child.pid)
     finally:
         child.kill()
         child.wait()

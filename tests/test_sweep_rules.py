@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 
+from _procs import cpu_seconds, running
 from kinetic_bvp import config as cfg
 from kinetic_bvp import sweep
 
@@ -213,18 +214,6 @@ PARENT = ("import subprocess, sys, time\n"
           "sys.stdin.readline()\n")          # dies when the test closes its stdin
 
 
-def _cpu_s(pid):
-    with open(f"/proc/{pid}/stat") as fh:
-        f = fh.read().rsplit(")", 1)[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _running(pid):
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
@@ -237,23 +226,23 @@ def test_a_worker_whose_parent_dies_exits_and_idles_until_then():
     worker = None
     try:
         worker = int(parent.stdout.readline())
-        cpu0 = _cpu_s(worker)
+        cpu0 = cpu_seconds(worker)
         time.sleep(0.6)
-        assert _running(worker)                      # the parent lives: the worker stays
-        assert _cpu_s(worker) - cpu0 < 0.25          # and does not spin
+        assert running(worker)                      # the parent lives: the worker stays
+        assert cpu_seconds(worker) - cpu0 < 0.25          # and does not spin
         parent.stdin.close()
         parent.wait(timeout=10)
         t0 = time.monotonic()
-        while _running(worker) and time.monotonic() - t0 < 5:
+        while running(worker) and time.monotonic() - t0 < 5:
             time.sleep(0.05)
-        assert not _running(worker), "the orphaned worker still runs"
+        assert not running(worker), "the orphaned worker still runs"
         assert time.monotonic() - t0 < 3.0             # 'within a second', with room for a loaded machine
     finally:
         parent.kill()
         parent.wait()
         parent.stdin.close()
         parent.stdout.close()
-        if worker is not None and _running(worker):
+        if worker is not None and running(worker):
             os.kill(worker, signal.SIGKILL)
 
 
@@ -265,7 +254,7 @@ def test_a_worker_that_finishes_is_not_kept_alive_by_its_watchdog():
     assert r.returncode == 0 and r.stdout == "done\n", r.stderr
 
 
-def test_a_sweep_with_its_own_workers_leaves_none_running(tmp_path):
+def test_a_sweep_with_its_own_workers_leaves_nonerunning(tmp_path):
     """The default executor (spawned processes) is shut down before run_sweep returns: no worker
     is left running (mutants: the shutdown removed, or not waited for)."""
     import multiprocessing as mp
