@@ -446,3 +446,172 @@ def test_a_non_finite_residual_is_called_so():
     assert res.status == 2
     assert "newton: success (but the residual is not finite)" in res.message, res.message
     assert "Unset" not in res.message and "(-" not in res.message, res.message
+
+
+# ---------------------------------------------------------------------------
+# where the largest residual is, IPOPT's status text, and the driver's continuation rules
+# ---------------------------------------------------------------------------
+def _worst_t(info):
+    return float(re.search(r"t = ([-0-9.e+]+)", info["worst"]).group(1))
+
+
+def test_worst_residual_in_a_continuity_or_boundary_row_is_located():
+    # y'' = 0 from starts whose collocation rows all vanish (x1 piecewise constant, x2 = 0): the one
+    # nonzero residual is where the start breaks the equations.  Documented location (solve_on_mesh):
+    # a continuity row of interval i at the END of interval i, t = mesh[i+1]; bc_a at t = 0, bc_b at 1
+    ws = Workspace(LINE, newton_max_iter=0)
+    mesh = np.array([0.0, 0.2, 0.45, 0.7, 1.0])
+    # a jump of 1 at t = 0.45, the end of interval 1 (both boundary conditions hold)
+    jump = mesh_function((lambda t: (t > 0.44).astype(float), lambda t: 0 * t), mesh)
+    f, p, info = ws.solve_on_mesh([0.0], mesh, jump, [], method="newton")
+    assert info["worst"].startswith("continuity row") and "interval 1," in info["worst"], info["worst"]
+    assert _worst_t(info) == 0.45 and info["residual"] == pytest.approx(1.0, rel=1e-12)
+    # x1 = 0.7: bc_a residual 0.7 > bc_b residual 0.3
+    const = mesh_function((lambda t: 0 * t + 0.7, lambda t: 0 * t), mesh)
+    f, p, info = ws.solve_on_mesh([0.0], mesh, const, [], method="newton")
+    assert info["worst"].startswith("bc_a row") and _worst_t(info) == 0.0, info["worst"]
+    # x1 = 0.2: bc_b residual 0.8 > bc_a residual 0.2
+    const = mesh_function((lambda t: 0 * t + 0.2, lambda t: 0 * t), mesh)
+    f, p, info = ws.solve_on_mesh([0.0], mesh, const, [], method="newton")
+    assert info["worst"].startswith("bc_b row") and _worst_t(info) == 1.0, info["worst"]
+
+
+class _FakeIpopt:
+    """Stands in for the compiled IPOPT solver: returns x0 (or x0 * nan) and the given stats."""
+
+    def __init__(self, stats, nan=False):
+        self._stats, self._nan = stats, nan
+
+    def __call__(self, x0, **kw):
+        return {"x": ca.DM(np.asarray(x0, float) * (math.nan if self._nan else 1.0))}
+
+    def stats(self):
+        return dict(self._stats)
+
+
+@pytest.mark.parametrize("stats, nan, expected", [
+    # IPOPT claims success at a point whose residual fails our check: said so
+    ({"success": True, "return_status": "Solve_Succeeded", "iter_count": 3}, False,
+     "Solve_Succeeded (residual too large)"),
+    ({"success": True, "return_status": "Solve_Succeeded", "iter_count": 3}, True,
+     "Solve_Succeeded (but the residual is not finite)"),
+    # no claim of success (success False, or not reported at all): IPOPT's own status, unchanged
+    ({"success": False, "return_status": "Maximum_Iterations_Exceeded", "iter_count": 3}, False,
+     "Maximum_Iterations_Exceeded"),
+    ({"return_status": "Maximum_Iterations_Exceeded", "iter_count": 3}, False, "Maximum_Iterations_Exceeded"),
+])
+def test_ipopt_status_suffix_only_on_a_claimed_success(monkeypatch, stats, nan, expected):
+    ws = Workspace(LINE)
+    col = ws.collocation(4)
+    monkeypatch.setattr(col, "solver", lambda kind="ipopt", options=None: _FakeIpopt(stats, nan))
+    zero = mesh_function((lambda t: 0 * t, lambda t: 0 * t), np.linspace(0, 1, 5))   # bc_b residual 1
+    f, p, info = ws.solve_on_mesh([0.0], zero.mesh, zero, [], method="ipopt")
+    assert not info["success"]
+    assert info["status"] == expected
+    assert info["attempts"] == [f"ipopt: {expected} (3 iterations)"]
+
+
+def test_ipopt_genuine_success_and_failure_keep_ipopts_status():
+    zero = mesh_function((lambda t: 0 * t, lambda t: 0 * t), np.linspace(0, 1, 5))
+    f, p, info = Workspace(LINE).solve_on_mesh([0.0], zero.mesh, zero, [], method="ipopt")
+    assert info["success"] and info["status"] == "Solve_Succeeded", info
+    f, p, info = Workspace(LINE, ipopt_max_iter=0).solve_on_mesh([0.0], zero.mesh, zero, [], method="ipopt")
+    assert not info["success"] and info["status"] == "Maximum_Iterations_Exceeded", info
+
+
+@pytest.fixture(scope="module")
+def line_ws():
+    return Workspace(LINE)
+
+
+LINE_GUESS = lambda t: np.vstack([0.5 * t, 0 * t + 0.5])                 # noqa: E731
+
+
+def test_result_guess_starts_the_continuation_at_its_theta(line_ws):
+    first = solve_generic(LINE, LINE_GUESS, 1e-8, [0.5], n_intervals=4, workspace=line_ws)
+    assert first.status == 0 and first.theta[0] == 0.5
+    # "A GenericResult guess defaults to its theta": continuation 0.5 -> 0.05
+    res = solve_generic(LINE, first, 1e-8, [0.05], workspace=line_ws)
+    starts = [h["theta"][0] for h in res.history if h["what"] == "start"]
+    assert starts == [0.5] and res.continuation_steps >= 1
+    assert res.status == 0 and res.theta[0] == 0.05
+    # an explicit theta_start wins over the guess's theta
+    res = solve_generic(LINE, first, 1e-8, [0.05], theta_start=[0.2], workspace=line_ws)
+    assert [h["theta"][0] for h in res.history if h["what"] == "start"] == [0.2]
+    assert res.status == 0 and res.theta[0] == 0.05
+
+
+def test_wall_time_is_the_elapsed_time_of_the_call(line_ws):
+    t0 = time.perf_counter()
+    res = solve_generic(LINE, LINE_GUESS, 1e-8, [1e-2], theta_start=[1.0], n_intervals=4, workspace=line_ws)
+    elapsed = time.perf_counter() - t0
+    assert res.status == 0
+    assert 0.0 <= res.wall_time_s <= elapsed
+
+
+def _failing(ws, monkeypatch, fails):
+    """Make ws.solve_on_mesh report failure (values NaN, like a diverged Newton) when fails(theta, mesh)."""
+    real = ws.solve_on_mesh
+
+    def solve_on_mesh(theta, mesh, start, p0, method="auto"):
+        f, p, info = real(theta, mesh, start, p0, method)
+        if fails(np.asarray(theta, float), np.asarray(mesh, float)):
+            f = MeshFunction(f.mesh, f.tau, f.Z * math.nan, f.x_end * math.nan)
+            info = dict(info, success=False, status="forced failure", attempts=["newton: forced failure"])
+        return f, p, info
+    monkeypatch.setattr(ws, "solve_on_mesh", solve_on_mesh)
+
+
+def test_failed_redistribution_keeps_the_start_solution(line_ws, monkeypatch):
+    # the redistributed mesh is this one, and the solve on it fails: the converged solution on the
+    # starting mesh must be kept (and no further pass made from a failed one)
+    other = np.array([0.0, 0.1, 0.3, 0.6, 1.0])
+    monkeypatch.setattr(S, "select_mesh", lambda fun, n, ratio=2.0: other.copy())
+    _failing(line_ws, monkeypatch, lambda th, mesh: np.array_equal(mesh, other))
+    res = solve_generic(LINE, LINE_GUESS, 1e-8, [1.0], n_intervals=4, workspace=line_ws)
+    assert res.status == 0, res.message
+    assert [h["what"] for h in res.history] == ["start", "redistribute", "halved mesh"]
+    assert not res.history[1]["success"]
+    assert np.array_equal(res.fun.mesh, np.linspace(0, 1, 5))
+    np.testing.assert_allclose(res.fun(np.array([0.3, 0.8])), [[0.3, 0.8], [1.0, 1.0]], atol=1e-10)
+
+
+def _s_tried(res, target):
+    """Path parameter s of every continuation attempt (geometric path from theta = 1)."""
+    return [math.log(h["theta"][0]) / math.log(target) for h in res.history if h["what"] == "continuation"]
+
+
+def test_step_halving_stops_only_below_min_step(line_ws, monkeypatch):
+    # every continuation step fails.  1 -> 2 is less than a decade: the first step is the whole path,
+    # then 1/2, then 1/4 = min_step (not below it: still tried), then 1/8 < min_step: status 3
+    _failing(line_ws, monkeypatch, lambda th, mesh: th[0] != 1.0)
+    res = solve_generic(LINE, LINE_GUESS, 1e-8, [2.0], theta_start=[1.0], n_intervals=4,
+                        min_step=0.25, redistribute_passes=0, workspace=line_ws)
+    assert res.status == 3 and "The step fell below 0.25" in res.message, res.message
+    np.testing.assert_allclose(_s_tried(res, 2.0), [1.0, 0.5, 0.25], rtol=1e-12)
+    assert res.continuation_steps == 3 and res.theta[0] == 1.0
+
+
+def test_easy_steps_double_the_path_step(line_ws):
+    # theta does not enter y'' = 0: every step is easy.  1 -> 1e-6: the first step is one decade,
+    # s = 1/6, then the step doubles: 1/3 (s = 1/2), 2/3 (s = 1, clipped to the end of the path)
+    res = solve_generic(LINE, LINE_GUESS, 1e-8, [1e-6], theta_start=[1.0], n_intervals=4,
+                        redistribute_passes=0, workspace=line_ws)
+    assert res.status == 0, res.message
+    assert all(0 <= h["iterations"] <= 4 for h in res.history if h["what"] == "continuation")
+    np.testing.assert_allclose(_s_tried(res, 1e-6), [1 / 6, 1 / 2, 1.0], rtol=1e-12)
+    assert res.continuation_steps == 3
+
+
+def test_doubled_step_is_capped_at_one(line_ws, monkeypatch):
+    # 1 -> 10^-1.5: first step 2/3 (one decade of 1.5); after it (easy) the step doubles to 4/3,
+    # capped at the whole path, 1.  Steps to s = 1 fail: halved to 1/2 (s_try clipped to 1, fails
+    # again), 1/4: s = 2/3 + 1/4 = 11/12 is tried (it would be 2/3 + 0.275 with a cap above 1)
+    target = 10 ** -1.5
+    _failing(line_ws, monkeypatch, lambda th, mesh: th[0] == target)
+    res = solve_generic(LINE, LINE_GUESS, 1e-8, [target], theta_start=[1.0], n_intervals=4,
+                        min_step=0.1, redistribute_passes=0, workspace=line_ws)
+    assert res.status == 3, res.message
+    # after s = 11/12 (easy) the step doubles to 1/2: s = 1 fails at 1/2, 1/4, 1/8; 1/16 < min_step
+    np.testing.assert_allclose(_s_tried(res, target), [2 / 3, 1, 1, 11 / 12, 1, 1, 1], rtol=1e-12)
+    assert res.theta[0] == pytest.approx(10 ** (-1.5 * 11 / 12), rel=1e-12)
