@@ -116,6 +116,8 @@ SYMBOL = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"
           ast.NotEq: "!=", ast.Is: "is", ast.IsNot: "is-not", ast.In: "in", ast.NotIn: "not-in",
           ast.And: "and", ast.Or: "or"}
 
+KILLERS_FIRST = 3        # how many of a module's best killers run before the other selected tests
+
 CSV_FIELDS = ["id", "module", "line", "col", "kind", "mutation", "status", "seconds", "failed_test",
               "source", "tests_run"]
 
@@ -484,7 +486,7 @@ ZYGOTE_SRC = r"""
 import json, os, sys
 for name in ("numpy", "scipy", "scipy.integrate", "scipy.optimize", "scipy.interpolate",
              "scipy.linalg", "casadi", "matplotlib", "matplotlib.pyplot", "yaml", "pytest",
-             "coverage", "hypothesis"):
+             "coverage", "hypothesis", "sympy"):
     try:
         __import__(name)
     except Exception:
@@ -639,16 +641,34 @@ def read_coverage(data_dir: Path, module: str):
     return by_line
 
 
-def order_tests(nodeids, durations, file_order):
-    """Whole files in ascending order of the selected tests' total time, the tests of a file in
-    the order pytest collected them (module fixtures are built once)."""
+def order_tests(nodeids, durations, file_order, killers=None, n_first=KILLERS_FIRST):
+    """The order in which a mutant's selected tests run (pytest keeps the order of its arguments).
+
+    First up to ``n_first`` of the tests that killed most of this module's mutants so far
+    (``killers``: {nodeid: kills}; ties go to the quicker test), because a mutant is usually
+    killed by the test that killed its neighbours.  Then whole files in ascending order of the
+    selected tests' total time, the tests of a file in the order pytest collected them (module
+    fixtures are built once).  The order changes the time, not the verdict: a survivor runs all."""
+    first = []
+    if killers:
+        first = sorted((n for n in nodeids if killers.get(n)),
+                       key=lambda n: (-killers[n], durations.get(n, 0.0)))[:n_first]
     by_file = {}
     for n in nodeids:
-        by_file.setdefault(n.split("::", 1)[0], []).append(n)
+        if n not in first:
+            by_file.setdefault(n.split("::", 1)[0], []).append(n)
     rank = {n: i for i, n in enumerate(durations)}          # collection order
     files = sorted(by_file, key=lambda f: (sum(durations.get(n, 0.0) for n in by_file[f]),
                                            file_order.get(f, 0)))
-    return [n for f in files for n in sorted(by_file[f], key=lambda n: rank.get(n, 0))]
+    return first + [n for f in files for n in sorted(by_file[f], key=lambda n: rank.get(n, 0))]
+
+
+def mutant_timeout(tests, durations, whole):
+    """3 x the unmutated time of the tests a mutant runs + 20 s (a hung mutant costs that, not
+    the whole subset's timeout); ``whole`` (the subset's timeout) when they are not known."""
+    if tests is None or not durations or any(t not in durations for t in tests):
+        return whole
+    return min(whole, 3.0 * sum(durations[t] for t in tests) + 20.0)
 
 
 def make_snapshot(dest: Path):
@@ -970,6 +990,8 @@ def main(argv=None):
     ap.add_argument("--no-zygote", action="store_true",
                     help="start `python -m pytest` afresh for every run instead of forking it from a "
                     "process that has the libraries imported")
+    ap.add_argument("--killers-first", type=int, default=KILLERS_FIRST,
+                    help="how many of the module's best killers so far run first (0: off)")
     ap.add_argument("--no-select", action="store_true",
                     help="run the whole subset for every mutant (no coverage-guided selection)")
     ap.add_argument("-v", "--verbose", action="store_true", help="print killed mutants too")
@@ -1062,6 +1084,10 @@ def main(argv=None):
             timeout = args.timeout or 3 * base + 30
             print(f"  unmutated subset: {base:.1f} s; per-mutant timeout {timeout:.0f} s", flush=True)
             failing = set(desel[1::2])
+            killers = {}               # nodeid -> mutants of this module it killed (CSV and this run)
+            for r in done.values():
+                if r["module"] == module and r["status"] == "killed" and "::" in r["failed_test"]:
+                    killers[r["failed_test"]] = killers.get(r["failed_test"], 0) + 1
             spans = statement_spans(snapshot / PACKAGE / module)
             file_order = {t: i for i, t in enumerate(tests)}
 
@@ -1081,7 +1107,7 @@ def main(argv=None):
                 sel = {n for n in sel if n not in failing and n.split("::", 1)[0] in file_order}
                 if not sel:
                     return None if not args.run_unexecuted else tests, "none" if not args.run_unexecuted else "all"
-                return order_tests(sel, durations, file_order), str(len(sel))
+                return order_tests(sel, durations, file_order, killers, args.killers_first), str(len(sel))
 
             if by_line is not None:
                 n_sel = [tests_for(m)[1] for m in todo]
@@ -1097,7 +1123,11 @@ def main(argv=None):
                     stop.set()
                     return None
                 sel, label = tests_for(m)
-                row = runner.run_one(m, sel, desel, timeout, label, record=not args.confirm_survivors)
+                t_out = timeout if label == "all" else mutant_timeout(sel, durations, timeout)
+                row = runner.run_one(m, sel, desel, t_out, label, record=not args.confirm_survivors)
+                if row["status"] == "killed" and "::" in row["failed_test"]:
+                    with runner.lock:
+                        killers[row["failed_test"]] = killers.get(row["failed_test"], 0) + 1
                 if args.confirm_survivors:
                     if row["status"] == "survived" and label != "all":
                         # a kill the selection can miss: a module-scoped fixture or a cache filled by
