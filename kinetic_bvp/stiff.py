@@ -756,13 +756,40 @@ class StiffProblem:
                 np.full_like(x, (yb - ya) / (self.b - self.a))]
         return np.vstack(rows + [x] if self.uses_x else rows)
 
-    def solve(self, eps, tol=1e-6, guess=None, **kw) -> GenericResult:
-        """:func:`solve_generic` at eps, by continuation from ``eps_start`` (or from a previous result)."""
+    def scipy_form(self):
+        """``fun(x, y, theta)`` and ``bc(ya, yb, theta)`` of the problem for
+        :func:`kinetic_bvp.bvp.solve_bvp` (theta = [eps]), written once for numpy and CasADi."""
+        F, bc = self.F, self.bc
+
+        def fun(x, y, theta):
+            return np.array([[y[1, 0]], [F(x[0] if self.uses_x else None, y[0, 0], y[1, 0], theta[0])]],
+                            dtype=object)
+
+        def bcs(ya, yb, theta):
+            ga, gb = bc(theta[0])
+            return np.array([ya[0] - ga, yb[0] - gb], dtype=object)
+        return fun, bcs
+
+    def solve(self, eps, tol=1e-6, guess=None, n_intervals=32, max_intervals=20000, **kw) -> GenericResult:
+        """Solve at eps through :func:`kinetic_bvp.bvp.solve_bvp`, by continuation from
+        ``eps_start`` on ``n_intervals`` (or from a previous result, ``guess``); returns the
+        driver's result (``GenericResult``: the fields the tests of the estimate read).
+
+        The states solve_bvp builds are those of :attr:`bvp` (y, y', and x when F uses x), on
+        the same t in [0, 1], so this is the same collocation system as ``solve_generic(self.bvp, ...)``.
+        """
+        from .bvp import solve_bvp
+        fun, bcs = self.scipy_form()
+        x = self.x_of(np.linspace(0.0, 1.0, n_intervals + 1))
         if guess is None:
             eps0 = max(self.eps_start, eps)
             kw.setdefault("theta_start", [eps0])
-            guess = lambda t: self.guess(t, eps0)  # noqa: E731
-        return solve_generic(self.bvp, guess, tol, [eps], **kw)
+            y = self.guess((x - self.a) / (self.b - self.a), eps0)[:2]
+        else:
+            y = np.zeros((2, x.size))
+            kw["warm"] = guess
+        res = solve_bvp(fun, bcs, x, y, tol=tol, max_nodes=max_intervals + 1, theta=[eps], **kw)
+        return res.generic
 
     def true_error(self, res: GenericResult, n_sample: int = 9, fun: MeshFunction | None = None) -> float:
         """max_j |y_h,j - y_j| / (1 + |y_j|) at the sample points of the mesh (the estimate's measure)."""

@@ -1,0 +1,282 @@
+"""kinetic_bvp.bvp.solve_bvp: scipy's interface, checked against closed-form solutions, scipy
+itself, and each input error it must name.
+
+Every expected value here has an independent source: a closed form (Bratu, the Sturm-Liouville
+eigenvalue 2 pi, the periodic forced oscillator, the Lane-Emden n = 5 solution), or
+scipy.integrate.solve_bvp on the same problem.  The error measure is the one ``tol`` bounds:
+max_j |y_h,j - y_j| / (1 + max |y_j|) (the module docstring of kinetic_bvp.stiff).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from kinetic_bvp.bvp import STATUS_MESSAGES, BVPResult, solve_bvp
+from kinetic_bvp.stiff import PROBLEMS
+
+
+def scaled_error(res, exact, a, b, m=401):
+    xx = np.linspace(a, b, m)
+    Y = exact(xx)
+    return float(np.max(np.abs(res.sol(xx) - Y) / (1.0 + np.max(np.abs(Y), axis=1, keepdims=True))))
+
+
+# -- Bratu: y'' + exp(y) = 0, y(0) = y(1) = 0 (scipy's first example) ---------------
+def bratu_fun(x, y):
+    return np.vstack((y[1], -np.exp(y[0])))
+
+
+def bratu_bc(ya, yb):
+    return np.array([ya[0], yb[0]])
+
+
+def bratu_exact(x):
+    """The lower branch y = -2 ln(cosh((x - 1/2) c/2) / cosh(c/4)), c = sqrt(2) cosh(c/4) (smaller root)."""
+    c = 1.0
+    for _ in range(100):                       # fixed point: contracts to the smaller root
+        c = math.sqrt(2.0) * math.cosh(c / 4.0)
+    y = -2.0 * np.log(np.cosh((x - 0.5) * c / 2.0) / math.cosh(c / 4.0))
+    yp = -c * np.tanh((x - 0.5) * c / 2.0)
+    return np.vstack([y, yp])
+
+
+@pytest.mark.parametrize("tol", [1e-4, 1e-8])
+def test_bratu_lower_branch_to_the_tolerance(tol):
+    x = np.linspace(0, 1, 5)
+    res = solve_bvp(bratu_fun, bratu_bc, x, np.zeros((2, x.size)), tol=tol)
+    assert res.status == 0 and res.success, res.message
+    assert res.message.startswith(STATUS_MESSAGES[0])
+    err = scaled_error(res, bratu_exact, 0, 1)
+    assert err <= tol
+    # the estimate is honest: not far below the true error (Richardson: est/true -> 1)
+    assert res.error_estimate >= err / 1.5
+    # the result's fields mean what scipy's mean
+    assert res.x[0] == 0.0 and res.x[-1] == 1.0 and np.all(np.diff(res.x) > 0)
+    assert res.y.shape == (2, res.x.size) and res.yp.shape == res.y.shape
+    np.testing.assert_allclose(res.y, res.sol(res.x), atol=0)
+    np.testing.assert_allclose(res.yp, np.vstack((res.y[1], -np.exp(res.y[0]))), rtol=1e-12)
+    # the polynomial's derivative converges one order slower (h^K) than its values (h^(K+1))
+    np.testing.assert_allclose(res.sol(res.x, 1), res.yp, atol=1e-4 if tol < 1e-6 else 1e-2)
+    assert res.rms_residuals.shape == (res.x.size - 1,)
+    assert res.niter > 0 and res["status"] == res.status and res.p is None
+
+
+def test_same_answer_as_scipy():
+    scipy_bvp = pytest.importorskip("scipy.integrate").solve_bvp
+    x = np.linspace(0, 1, 5)
+    y = np.zeros((2, x.size))
+    ours = solve_bvp(bratu_fun, bratu_bc, x, y, tol=1e-9)
+    theirs = scipy_bvp(bratu_fun, bratu_bc, x, y, tol=1e-9)
+    assert ours.success and theirs.success
+    assert np.max(np.abs(ours.sol(theirs.x) - theirs.y)) < 1e-7      # both within ~1e-8 of exact
+
+
+def test_scalar_argument_of_sol_and_bad_derivative_order():
+    x = np.linspace(0, 1, 5)
+    res = solve_bvp(bratu_fun, bratu_bc, x, np.zeros((2, x.size)), tol=1e-6)
+    assert res.sol(0.5).shape == (2,)
+    with pytest.raises(ValueError, match="nu = 2"):
+        res.sol(0.5, 2)
+
+
+# -- unknown parameter: y'' + k^2 y = 0, y(0) = y(1) = 0, y'(0) = k (scipy's second example) --
+def test_unknown_parameter_is_the_eigenvalue_two_pi():
+    def fun(x, y, p):
+        return np.vstack((y[1], -p[0] ** 2 * y[0]))
+
+    def bc(ya, yb, p):
+        return np.array([ya[0], yb[0], ya[1] - p[0]])
+    x = np.linspace(0, 1, 5)
+    y = np.zeros((2, x.size))
+    y[0, 1], y[0, 3] = 1, -1
+    res = solve_bvp(fun, bc, x, y, p=[6], tol=1e-8)
+    assert res.success, res.message
+    assert abs(res.p[0] - 2 * math.pi) < 1e-8
+    exact = lambda s: np.vstack([np.sin(2 * math.pi * s), 2 * math.pi * np.cos(2 * math.pi * s)])  # noqa: E731
+    assert scaled_error(res, exact, 0, 1) <= 1e-8
+
+
+# -- conditions that couple the ends, on an interval that is not [0, 1] ---------------
+def test_periodic_conditions_on_zero_to_two_pi():
+    # y'' - y = cos x with y, y' periodic: the only solution is y = -cos(x)/2
+    def fun(x, y):
+        return np.vstack((y[1], y[0] + np.cos(x)))
+
+    def bc(ya, yb):
+        return np.array([ya[0] - yb[0], ya[1] - yb[1]])
+    x = np.linspace(0, 2 * math.pi, 9)
+    res = solve_bvp(fun, bc, x, np.zeros((2, x.size)), tol=1e-8)
+    assert res.success, res.message
+    exact = lambda s: np.vstack([-np.cos(s) / 2, np.sin(s) / 2])  # noqa: E731
+    assert scaled_error(res, exact, 0, 2 * math.pi) <= 1e-8
+    assert abs(res.x[-1] - 2 * math.pi) == 0.0
+
+
+def test_x_dependent_rhs_on_a_shifted_interval():
+    # y' = 2 x y on [1, 2], y(1) = 1: y = exp(x^2 - 1)
+    res = solve_bvp(lambda x, y: 2 * x * y, lambda ya, yb: np.array([ya[0] - 1.0]),
+                    np.linspace(1, 2, 4), np.ones((1, 4)), tol=1e-9)
+    assert res.success, res.message
+    assert scaled_error(res, lambda s: np.exp(s ** 2 - 1)[None, :], 1, 2) <= 1e-9
+
+
+def test_singular_term_lane_emden():
+    # y'' + (2/x) y' + y^5 = 0, y'(0) = 0, y(1) = sqrt(3/4): y = (1 + x^2/3)^(-1/2) (scipy's S example)
+    S = np.array([[0, 0], [0, -2]])
+    x = np.linspace(0, 1, 5)
+    y = np.empty((2, x.size))
+    y[0], y[1] = math.sqrt(0.75), -1e-4
+    res = solve_bvp(lambda x, y: np.vstack((y[1], -y[0] ** 5)),
+                    lambda ya, yb: np.array([ya[1], yb[0] - math.sqrt(0.75)]), x, y, S=S, tol=1e-8)
+    assert res.success, res.message
+    exact = lambda s: np.vstack([(1 + s ** 2 / 3) ** -0.5, -(s / 3) * (1 + s ** 2 / 3) ** -1.5])  # noqa: E731
+    assert scaled_error(res, exact, 0, 1) <= 1e-8
+
+
+# -- the tolerance and what rounding allows ------------------------------------------
+def sine_problem(tol):
+    x = np.linspace(0, 1, 5)
+    return solve_bvp(lambda x, y: np.vstack((y[1], -y[0])),
+                     lambda ya, yb: np.array([ya[0], yb[0] - math.sin(1.0)]), x, np.zeros((2, 5)), tol=tol)
+
+
+def test_a_tolerance_below_rounding_is_a_failure_not_success():
+    # the true error cannot fall below ~1e-13 here (measured 1.6e-13 on 256 intervals), while the
+    # halved-mesh difference can: tol 1e-14 was reported met at 18 x the true error before
+    res = sine_problem(1e-14)
+    assert res.status == 7 and not res.success
+    assert "rounding" in res.message and "Ask for tol >=" in res.message
+    exact = lambda s: np.vstack([np.sin(s), np.cos(s)])  # noqa: E731
+    assert scaled_error(res, exact, 0, 1) > 1e-14         # the failure is real
+    ok = sine_problem(1e-10)
+    assert ok.status == 0 and scaled_error(ok, exact, 0, 1) <= 1e-10
+
+
+def test_bc_tol_is_checked():
+    x = np.linspace(0, 1, 5)
+    res = solve_bvp(bratu_fun, bratu_bc, x, np.zeros((2, 5)), tol=1e-6, bc_tol=1e-300)
+    assert res.status == 3 and "bc_tol" in res.message
+
+
+# -- continuation in theta: Cash's problems through this entry point ------------------
+@pytest.mark.parametrize("name", ["T2_boundary_layer", "T6_turning_point"])
+def test_cash_problem_by_continuation_in_theta(name):
+    pb = PROBLEMS[name]
+    fun, bc = pb.scipy_form()
+    x = np.linspace(pb.a, pb.b, 33)
+    y = pb.guess((x - pb.a) / (pb.b - pb.a), 0.1)[:2]
+    res = solve_bvp(fun, bc, x, y, tol=1e-6, theta=[1e-4], theta_start=[0.1])
+    assert res.success, res.message
+    assert res.theta[0] == 1e-4
+    exact = lambda s: np.vstack(pb.exact_fn(s, 1e-4))  # noqa: E731
+    assert scaled_error(res, exact, pb.a, pb.b, 4001) <= 1e-6
+    # a warm restart at the same theta reuses the solution and the builds: no continuation
+    again = solve_bvp(fun, bc, x, y, tol=1e-6, theta=[1e-4], warm=res)
+    assert again.success and again.generic.continuation_steps == 0
+    assert again.generic.workspace is res.generic.workspace
+
+
+def test_continuation_limit_is_status_6():
+    pb = PROBLEMS["T20_corner_layer"]
+    fun, bc = pb.scipy_form()
+    x = np.linspace(pb.a, pb.b, 33)
+    res = solve_bvp(fun, bc, x, pb.guess((x - pb.a) / (pb.b - pb.a), 0.1)[:2], tol=1e-6,
+                    theta=[1e-4], theta_start=[0.1], max_steps=1)
+    assert res.status == 6 and "continuation" in res.message and not res.success
+    assert res.theta[0] > 1e-4
+
+
+def test_mesh_limit_is_status_1():
+    pb = PROBLEMS["T2_boundary_layer"]
+    fun, bc = pb.scipy_form()
+    x = np.linspace(0, 1, 33)
+    res = solve_bvp(fun, bc, x, pb.guess(x, 0.1)[:2], tol=1e-6, theta=[1e-4], theta_start=[0.1],
+                    max_nodes=41)
+    assert res.status == 1 and not res.success
+
+
+# -- bad input: a ValueError that names the input -------------------------------------
+X5 = np.linspace(0, 1, 5)
+Y5 = np.zeros((2, 5))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(x=[0, 0.5, 0.5, 1, 2]), "strictly increasing"),
+    (dict(x=[0, 1, 0.5, 2, 3]), r"x\[1\] = 1"),
+    (dict(x=[[0, 1]]), "x must be 1-D"),
+    (dict(x=[0.0]), "at least 2"),
+    (dict(x=[0, np.nan, 1, 2, 3]), "x must be finite"),
+    (dict(y=np.zeros((2, 4))), r"y must have shape \(n, 5\)"),
+    (dict(y=np.zeros(5)), "y must be 2-D"),
+    (dict(y=np.full((2, 5), np.inf)), "y must be finite"),
+    (dict(y=[["a"] * 5] * 2), "real numbers"),
+    (dict(tol=0.0), "tol = 0.0 must be a positive finite number"),
+    (dict(tol=-1e-6), "tol = -1e-06"),
+    (dict(tol=math.nan), "tol = nan"),
+    (dict(tol=math.inf), "tol = inf"),
+    (dict(tol="1e-6"), "tol = '1e-6'"),
+    (dict(bc_tol=0), "bc_tol = 0"),
+    (dict(max_nodes=3), "max_nodes = 3 must be a whole number >= len"),
+    (dict(max_nodes=10.5), "max_nodes = 10.5"),
+    (dict(verbose=3), "verbose = 3"),
+    (dict(degree=0), "degree = 0"),
+    (dict(scheme="gauss"), "scheme = 'gauss'"),
+    (dict(S=np.eye(3)), r"S must have shape \(2, 2\)"),
+])
+def test_bad_arguments_name_the_input(kwargs, match):
+    args = dict(fun=bratu_fun, bc=bratu_bc, x=X5, y=Y5)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        solve_bvp(**args)
+
+
+def test_wrong_shapes_of_fun_and_bc_outputs():
+    with pytest.raises(ValueError, match=r"fun\(x, y\) returned shape \(3, 1\); expected \(2, 1\)"):
+        solve_bvp(lambda x, y: np.vstack((y[1], y[0], y[0])), bratu_bc, X5, Y5)
+    with pytest.raises(ValueError, match=r"bc\(ya, yb\) returned shape \(3,\); expected \(2,\)"):
+        solve_bvp(bratu_fun, lambda ya, yb: np.array([ya[0], yb[0], ya[1]]), X5, Y5)
+    # with p the count is n + k: a missing condition for the parameter is named
+    with pytest.raises(ValueError, match=r"returned shape \(2,\); expected \(3,\)"):
+        solve_bvp(lambda x, y, p: np.vstack((y[1], -p[0] * y[0])), lambda ya, yb, p: np.array([ya[0], yb[0]]),
+                  X5, Y5, p=[1.0])
+
+
+def test_wrong_number_of_arguments_says_how_fun_is_called():
+    with pytest.raises(ValueError, match=r"called as fun\(x, y, p\)"):
+        solve_bvp(bratu_fun, lambda ya, yb, p: np.array([ya[0], yb[0], p[0]]), X5, Y5, p=[1.0])
+    with pytest.raises(ValueError, match="fun must be callable"):
+        solve_bvp(None, bratu_bc, X5, Y5)
+
+
+def test_structurally_singular_conditions_are_refused():
+    # the same condition twice, and a condition that uses nothing: no solution is determined
+    with pytest.raises(ValueError, match="structurally singular.*rank 1 < n \\+ k = 2"):
+        solve_bvp(bratu_fun, lambda ya, yb: np.array([ya[0], 2 * ya[0]]), X5, Y5)
+    with pytest.raises(ValueError, match="structurally singular"):
+        solve_bvp(bratu_fun, lambda ya, yb: np.array([ya[0], 1.0]), X5, Y5)
+
+
+def test_a_branch_on_values_cannot_be_traced_and_says_what_to_do():
+    def fun(x, y):
+        return np.vstack((y[1], -y[0] if y[0] > 0 else y[0]))
+    with pytest.raises(ValueError, match="casadi.if_else"):
+        solve_bvp(fun, bratu_bc, X5, Y5)
+
+
+def test_workspace_of_another_problem_is_refused():
+    res = solve_bvp(bratu_fun, bratu_bc, X5, Y5, tol=1e-4)
+    with pytest.raises(ValueError, match="another problem"):
+        solve_bvp(lambda x, y: np.vstack((y[1], -2 * np.exp(y[0]))), bratu_bc, X5, Y5,
+                  workspace=res.generic.workspace)
+    with pytest.raises(ValueError, match="warm must be an earlier BVPResult"):
+        solve_bvp(bratu_fun, bratu_bc, X5, Y5, warm="previous")
+    assert isinstance(res, BVPResult)
+
+
+def test_a_condition_on_the_parameter_alone():
+    # y' = p, y(0) = 0, p = 2 (a row of bc that uses neither end): y = 2 x
+    res = solve_bvp(lambda x, y, p: p[0] + 0 * y, lambda ya, yb, p: np.array([ya[0], p[0] - 2.0]),
+                    np.linspace(0, 1, 3), np.zeros((1, 3)), p=[1.0], tol=1e-8)
+    assert res.success, res.message
+    assert abs(res.p[0] - 2.0) < 1e-12
+    assert np.max(np.abs(res.sol(np.linspace(0, 1, 11))[0] - 2 * np.linspace(0, 1, 11))) < 1e-10
