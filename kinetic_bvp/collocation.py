@@ -143,7 +143,7 @@ class Collocation:
     Parameters of the NLP: ``[theta, h_1..h_N, x_scale, p_scale]``.
     """
 
-    def __init__(self, bvp: BVP, n_intervals: int, degree: int = 3, scheme: str = "radau",
+    def __init__(self, bvp: BVP, n_intervals: int, degree: int = 3, scheme: str = "legendre",
                  formulation: str = "map"):
         if n_intervals < 1:
             raise ValueError(f"n_intervals must be >= 1, got {n_intervals}")

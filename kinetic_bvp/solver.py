@@ -1,12 +1,12 @@
-"""Solve the incline BVP: collocation NLP + IPOPT, warm starts, continuation, refinement, verification.
+"""Solve the incline BVP: collocation, Newton then IPOPT, warm starts, continuation, refinement, checks.
 
 Algorithm (one case):
 
-1. Start from a warm start (a neighbouring solution) or, cold, from a shot
-   solution at a thin anchor flow (:mod:`kinetic_bvp.guess`) followed by
-   continuation to the case's parameters.
-2. Solve the collocation NLP on the current mesh with IPOPT (zero objective,
-   equality constraints, the NLP built once per (N, K, scheme) and reused).
+1. Start from a warm start (a neighbouring solution) or, cold, from the dense-core
+   guess at the case or at the anchor (:meth:`InclineSolver.anchor_candidates`; shot
+   profiles only as a last resort), followed by continuation to the case.
+2. Solve the collocation system on the current mesh by CasADi's Newton, then by
+   IPOPT if Newton fails (the system built once per (N, K, scheme) and reused).
 3. Estimate the error by the continuous residual (defect) of the collocation
    polynomial between the collocation points, relative as in scipy's
    ``solve_bvp``: |x_h' - f(x_h)| / (1 + |f|) in scaled variables; if it is

@@ -83,7 +83,7 @@ a spike where a large component crosses zero (T9's y' ~ 1e6 does, at x = 0).
    ``max_refinements`` passes are spent (status 4).
 
 Choice of scheme.  The default is Gauss-Legendre collocation, a symmetric
-scheme.  Radau IIA collocation (the incline solver's default) is one-sided:
+scheme (the incline's too).  Radau IIA collocation (an option) is one-sided:
 its stability function tends to 0 at +infinity, so on an interval with
 h lambda >> 1 for an *increasing* mode (lambda > 0: a layer at the right
 end, or on the left of a turning point or corner) the discrete mode decays

@@ -10,12 +10,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from kinetic_bvp import incline as inc  # noqa: E402
 from kinetic_bvp import io  # noqa: E402

@@ -6,12 +6,10 @@ mesh twice as fine (every interval halved), with their relative change.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from kinetic_bvp import config as cfg  # noqa: E402
 from kinetic_bvp import io  # noqa: E402

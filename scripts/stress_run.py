@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from kinetic_bvp import envelope as env  # noqa: E402
 from kinetic_bvp import io  # noqa: E402
