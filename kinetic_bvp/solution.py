@@ -52,18 +52,22 @@ class Solution:
         self.stats: dict = {}
         self.wall_time_s = math.nan
         self.solver = None
+        self.options = None                 # model.ModelOptions and solver.Numerics of the solve: a
+        self.numerics = None                # saved solution is read back without its solver
 
     # ------------------------------------------------------------------
     @classmethod
     def failure(cls, theta, solver, outcome, message, wall):
         s = cls()
         s.theta, s.solver, s.outcome, s.message, s.wall_time_s = np.asarray(theta), solver, outcome, message, wall
+        s.options, s.numerics = getattr(solver, "options", None), getattr(solver, "numerics", None)
         return s
 
     @classmethod
     def from_mesh(cls, theta, fun: MeshFunction, H: float, solver, stats: dict):
         s = cls()
         s.theta, s.fun, s.H, s.solver, s.stats = np.asarray(theta, float), fun, float(H), solver, stats
+        s.options, s.numerics = solver.options, solver.numerics
         s._profiles()
         return s
 
@@ -84,8 +88,8 @@ class Solution:
         return math.degrees(self.theta[0])
 
     def _profiles(self):
-        opts = self.solver.options
-        tr = self.solver.numerics.transformed
+        opts = self.options
+        tr = self.numerics.transformed
         t = self.fun.nodes()
         X = inc.to_physical(self.fun.node_values(), opts, tr)
         S, u, nu, Q, T, V = X
@@ -102,8 +106,8 @@ class Solution:
 
         ``k`` is a state index or a callable of the physical state array (nx x M).
         """
-        opts = self.solver.options
-        tr = self.solver.numerics.transformed
+        opts = self.options
+        tr = self.numerics.transformed
         xg, wg = np.polynomial.legendre.leggauss(self.fun.K + 3)
         s = 0.5 * (xg + 1.0)
         vals = self.fun.evaluate_local(s)                    # nx x N x ns
@@ -214,7 +218,7 @@ class Solution:
     def summary(self, case: dict | None = None) -> dict:
         """The dict written to ``summary.json``."""
         st = self.stats
-        num = self.solver.numerics if self.solver else None
+        num = self.numerics
         out = {
             "H_over_d": finite_or_none(self.H), "U_over_sqrt_gd": finite_or_none(self.U),
             "flow_rate": finite_or_none(getattr(self, "flow_rate", math.nan)),
@@ -236,6 +240,77 @@ class Solution:
 
     def profile_table(self) -> np.ndarray:
         return np.column_stack([self.profiles[k] for k in PROFILE_COLUMNS])
+
+    # ------------------------------------------------------------------
+    def save(self, path) -> str:
+        """Write the solution to ``path`` (.npz, atomically): the collocation polynomial, the
+        parameters, the model options and numerics, outcome, message and checks; enough for
+        :meth:`load` to rebuild profiles, H, U and the summary without a solver."""
+        import dataclasses
+        import io as _io
+        import json
+
+        from .io import atomic_write_bytes
+        meta = {"format": SAVE_FORMAT, "H": finite_or_none(self.H), "converged": bool(self.converged),
+                "outcome": self.outcome, "message": self.message, "checks": self.checks.as_dict(),
+                "failed_checks": list(self.failed_checks), "wall_time_s": finite_or_none(self.wall_time_s),
+                "options": dataclasses.asdict(self.options) if self.options is not None else None,
+                "numerics": dataclasses.asdict(self.numerics) if self.numerics is not None else None,
+                "stats": {k: self.stats[k] for k in SAVED_STATS if k in self.stats}}
+        arrays = {"meta": np.array(json.dumps(meta, default=_json_safe))}
+        if self.theta is not None:
+            arrays["theta"] = np.asarray(self.theta, float)
+        if self.fun is not None:
+            arrays.update(mesh=self.fun.mesh, tau=self.fun.tau, Z=self.fun.Z, x_end=self.fun.x_end)
+        buf = _io.BytesIO()
+        np.savez(buf, **arrays)
+        atomic_write_bytes(path, buf.getvalue())
+        return str(path)
+
+    @classmethod
+    def load(cls, path) -> "Solution":
+        """Read a solution written by :meth:`save`; it has no solver (``solver`` is None): its
+        checks are those of the solve, and :func:`kinetic_bvp.solve_case` takes it as ``warm``."""
+        import json
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("format") != SAVE_FORMAT:
+                raise ValueError(f"{path}: not a kinetic_bvp solution file (format {meta.get('format')!r}, "
+                                 f"expected {SAVE_FORMAT!r})")
+            s = cls()
+            s.theta = np.array(z["theta"]) if "theta" in z else None
+            fun = (MeshFunction(np.array(z["mesh"]), np.array(z["tau"]), np.array(z["Z"]), np.array(z["x_end"]))
+                   if "mesh" in z else None)
+        if meta["options"] is not None:
+            s.options = mdl.ModelOptions(**meta["options"])
+        if meta["numerics"] is not None:
+            from .solver import Numerics      # a dataclass; no solver is built
+            s.numerics = Numerics(**meta["numerics"])
+        s.stats = dict(meta["stats"])
+        s.converged, s.outcome, s.message = meta["converged"], meta["outcome"], meta["message"]
+        s.checks = Checks(**{k: (math.nan if v is None and k != "worst" else v) for k, v in meta["checks"].items()})
+        s.failed_checks = tuple(meta["failed_checks"])
+        s.wall_time_s = math.nan if meta["wall_time_s"] is None else meta["wall_time_s"]
+        if fun is not None and meta["H"] is not None:
+            s.fun, s.H = fun, float(meta["H"])
+            s._profiles()
+        return s
+
+
+SAVE_FORMAT = "kinetic_bvp.Solution/1"
+SAVED_STATS = ("iterations", "iterations_total", "continuation_steps", "history", "method", "status",
+               "success", "x_scale", "continuation_path")
+
+
+def _json_safe(v):
+    """numpy scalars and arrays in the saved stats as JSON numbers and lists; NaN as None."""
+    if isinstance(v, np.ndarray):
+        return [_json_safe(x) for x in v.tolist()] if v.ndim else _json_safe(v.item())
+    if isinstance(v, np.generic):
+        return _json_safe(v.item())
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    return str(v)
 
 
 def finite_or_none(v):
