@@ -69,6 +69,7 @@ IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache", ".hypot
 TESTS = {
     "backend.py": ["test_backend", "test_derivations", "test_boundary_independent"],
     "baseline.py": ["test_baseline"],
+    "bvp/solve.py": ["test_bvp_solve", "test_stiff"],
     "boundary.py": ["test_boundary_independent", "test_config", "test_backend", "test_derivations"],
     "cli.py": ["test_commands", "test_outcomes", "test_inputs", "test_incline"],
     "collocation.py": ["test_collocation_layout", "test_collocation", "test_incline",
@@ -622,7 +623,8 @@ def statement_spans(path: Path):
 
 
 def read_coverage(data_dir: Path, module: str):
-    """{line: {nodeid, ...}} for kinetic_bvp/<module> from the parallel data files in data_dir."""
+    """{line: {nodeid, ...}} for kinetic_bvp/<module> (``module`` may be ``bvp/solve.py``) from the
+    parallel data files in data_dir."""
     import coverage
     files = [str(p) for p in data_dir.glob(".mutcov*")]
     if not files:
@@ -633,7 +635,7 @@ def read_coverage(data_dir: Path, module: str):
     by_line = {}
     for f in data.measured_files():
         p = Path(f)
-        if p.name == module and p.parent.name == PACKAGE:
+        if p.as_posix().endswith(f"/{PACKAGE}/{module}"):
             for ln, ctxs in data.contexts_by_lineno(f).items():
                 # "" (no test running: imports, collection) is kept as a marker: a function body
                 # run at import time, e.g. by a module-level call, was executed, by no one test
@@ -814,7 +816,7 @@ class Runner:
             else:
                 helpers = self.workroot / "mutcov"
                 write_coverage_helpers(helpers)
-                covdir = self.workroot / f"cov_{module[:-3]}"
+                covdir = self.workroot / f"cov_{module[:-3].replace('/', '_')}"
                 if covdir.exists():
                     shutil.rmtree(covdir)
                 covdir.mkdir(parents=True)
@@ -868,8 +870,8 @@ class Runner:
             rc, out, secs = run_pytest(d, tests, timeout, extra=desel, zygote=self.zygotes.get(d))
         finally:
             target.write_text(original, encoding="utf-8")
-            for pyc in (d / PACKAGE / "__pycache__").glob(m.module[:-3] + ".*.pyc") if (
-                    d / PACKAGE / "__pycache__").exists() else []:
+            for pyc in (target.parent / "__pycache__").glob(Path(m.module).stem + ".*.pyc") if (
+                    target.parent / "__pycache__").exists() else []:
                 pyc.unlink()
             self.release(d)
         if rc is None:
@@ -998,7 +1000,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     if args.modules == "all":
-        modules = sorted(p.name for p in (REPO / PACKAGE).glob("*.py") if p.name != "__init__.py")
+        modules = sorted(p.relative_to(REPO / PACKAGE).as_posix() for p in (REPO / PACKAGE).rglob("*.py")
+                         if p.name != "__init__.py")
     else:
         modules = [m if m.endswith(".py") else m + ".py" for m in args.modules.split(",") if m]
     for m in modules:
