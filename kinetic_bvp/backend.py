@@ -8,45 +8,48 @@ CasADi function is used, otherwise the numpy one.
 
 We do not call numpy ufuncs on CasADi objects: CasADi 3.8 changed that behaviour
 (casadi issue #2959) and we pin the behaviour ourselves here instead.
+
+CasADi is not imported here: an argument can only be a CasADi object if some other module
+imported CasADi first, so a numpy-only user (the heap theory, the CLI's help) never loads it.
 """
 from __future__ import annotations
 
-import casadi as ca
-import numpy as np
+import sys
 
-_CASADI_TYPES = (ca.SX, ca.MX, ca.DM)
+import numpy as np
 
 
 def is_symbolic(*args) -> bool:
     """True if any argument is a CasADi SX, MX or DM object."""
-    return any(isinstance(a, _CASADI_TYPES) for a in args)
+    ca = sys.modules.get("casadi")
+    return ca is not None and any(isinstance(a, (ca.SX, ca.MX, ca.DM)) for a in args)
 
 
-def _pick(np_fun, ca_fun):
+def _pick(np_fun, ca_name):
     def f(*args):
-        return ca_fun(*args) if is_symbolic(*args) else np_fun(*args)
+        return getattr(sys.modules["casadi"], ca_name)(*args) if is_symbolic(*args) else np_fun(*args)
     f.__name__ = np_fun.__name__
     f.__doc__ = f"``{np_fun.__name__}`` for numpy arrays and CasADi symbols alike."
     return f
 
 
-sqrt = _pick(np.sqrt, ca.sqrt)
-exp = _pick(np.exp, ca.exp)
-log = _pick(np.log, ca.log)
-log1p = _pick(np.log1p, ca.log1p)
-tanh = _pick(np.tanh, ca.tanh)
-cos = _pick(np.cos, ca.cos)
-sin = _pick(np.sin, ca.sin)
-tan = _pick(np.tan, ca.tan)
-fabs = _pick(np.abs, ca.fabs)
-fmax = _pick(np.maximum, ca.fmax)
-fmin = _pick(np.minimum, ca.fmin)
+sqrt = _pick(np.sqrt, "sqrt")
+exp = _pick(np.exp, "exp")
+log = _pick(np.log, "log")
+log1p = _pick(np.log1p, "log1p")
+tanh = _pick(np.tanh, "tanh")
+cos = _pick(np.cos, "cos")
+sin = _pick(np.sin, "sin")
+tan = _pick(np.tan, "tan")
+fabs = _pick(np.abs, "fabs")
+fmax = _pick(np.maximum, "fmax")
+fmin = _pick(np.minimum, "fmin")
 
 
 def where(cond, a, b):
     """``cond ? a : b`` elementwise (``casadi.if_else`` or ``numpy.where``)."""
     if is_symbolic(cond, a, b):
-        return ca.if_else(cond, a, b)
+        return sys.modules["casadi"].if_else(cond, a, b)
     return np.where(cond, a, b)
 
 
