@@ -280,3 +280,138 @@ def test_a_condition_on_the_parameter_alone():
     assert res.success, res.message
     assert abs(res.p[0] - 2.0) < 1e-12
     assert np.max(np.abs(res.sol(np.linspace(0, 1, 11))[0] - 2 * np.linspace(0, 1, 11))) < 1e-10
+
+
+# -- from the mutation survivors of bvp/solve.py --------------------------------------
+def shifted_problem(**kw):
+    # y' = 2 x y on [1, 2], y(1) = 1: y = exp(x^2 - 1), y' = 2 x y
+    return solve_bvp(lambda x, y: 2 * x * y, lambda ya, yb: np.array([ya[0] - 1.0]),
+                     np.linspace(1, 2, 4), np.ones((1, 4)), tol=1e-9, **kw)
+
+
+def test_results_on_a_shifted_interval_are_in_x():
+    res = shifted_problem()
+    assert res.success, res.message
+    xs = np.linspace(1, 2, 7)
+    # the derivative is d/dx (the polynomial is in t = (x - a)/(b - a)): 2 x exp(x^2 - 1)
+    np.testing.assert_allclose(res.sol(xs, 1)[0], 2 * xs * np.exp(xs ** 2 - 1), rtol=1e-6)
+    assert 1.0 < res.x[1] and res.x[-2] < 2.0
+    np.testing.assert_allclose(res.y[0], np.exp(res.x ** 2 - 1), rtol=1e-9)
+    np.testing.assert_allclose(res.yp[0], 2 * res.x * res.y[0], rtol=1e-12)
+
+
+def rms_by_hand(res, f, degree=3):
+    """The documented measure, from res.sol alone: midpoints between 0, the Gauss points, 1."""
+    g = np.polynomial.legendre.leggauss(degree)[0]
+    local = np.concatenate([[0.0], 0.5 * (g + 1.0), [1.0]])
+    mid = 0.5 * (local[:-1] + local[1:])
+    out = []
+    for xa, xb in zip(res.x[:-1], res.x[1:]):
+        xm = xa + (xb - xa) * mid
+        fv = f(xm, res.sol(xm))
+        out.append(np.sqrt(np.mean(((res.sol(xm, 1) - fv) / (1 + np.abs(fv))) ** 2)))
+    return np.array(out)
+
+
+def test_rms_residuals_are_the_documented_measure():
+    # on [0, 2 pi] (b - a != 1) and on [1, 2] with x in f
+    def fun(x, y):
+        return np.vstack((y[1], y[0] + np.cos(x)))
+    res = solve_bvp(fun, lambda ya, yb: np.array([ya[0] - yb[0], ya[1] - yb[1]]),
+                    np.linspace(0, 2 * math.pi, 9), np.zeros((2, 9)), tol=1e-6)
+    # the residual is a difference of O(1) terms: the two evaluations agree to ~1e-13 absolute
+    np.testing.assert_allclose(res.rms_residuals, rms_by_hand(res, fun), rtol=1e-4, atol=1e-12)
+    sh = shifted_problem()
+    np.testing.assert_allclose(sh.rms_residuals, rms_by_hand(sh, lambda x, y: 2 * x * y), rtol=1e-4, atol=1e-12)
+    assert np.all(res.rms_residuals > 0)
+
+
+def test_two_nodes_and_the_extreme_degrees_are_allowed():
+    res = solve_bvp(lambda x, y: 2 * x * y, lambda ya, yb: np.array([ya[0] - 1.0]),
+                    [1.0, 2.0], np.ones((1, 2)), tol=1e-8)
+    assert res.success, res.message
+    for degree, tol in ((1, 1e-3), (9, 1e-9)):          # midpoint rule (order 2) .. order 10
+        r = solve_bvp(lambda x, y: 2 * x * y, lambda ya, yb: np.array([ya[0] - 1.0]),
+                      np.linspace(1, 2, 4), np.ones((1, 4)), tol=tol, degree=degree)
+        assert r.success, (degree, r.message)
+        assert abs(r.sol(1.5)[0] - math.exp(1.25)) <= tol * (1 + math.exp(3))
+    with pytest.raises(ValueError, match="degree = 10"):
+        shifted_problem(degree=10)
+
+
+def test_a_defaulted_extra_argument_of_fun_is_not_counted():
+    res = solve_bvp(lambda x, y, scale=1.0: scale * 2 * x * y, lambda ya, yb: np.array([ya[0] - 1.0]),
+                    np.linspace(1, 2, 4), np.ones((1, 4)), tol=1e-8)
+    assert res.success, res.message
+
+
+def test_singular_term_on_an_interval_that_does_not_start_at_zero():
+    # the Lane-Emden problem moved to [1, 2]: the singular term is S y / (x - a)
+    S = np.array([[0, 0], [0, -2]])
+    x = np.linspace(1, 2, 5)
+    y = np.empty((2, x.size))
+    y[0], y[1] = math.sqrt(0.75), -1e-4
+    res = solve_bvp(lambda x, y: np.vstack((y[1], -y[0] ** 5)),
+                    lambda ya, yb: np.array([ya[1], yb[0] - math.sqrt(0.75)]), x, y, S=S, tol=1e-8)
+    assert res.success, res.message
+    s = np.linspace(1, 2, 21) - 1
+    assert np.max(np.abs(res.sol(s + 1)[0] - (1 + s ** 2 / 3) ** -0.5)) <= 2e-8
+
+
+def test_defaults_are_scipys_and_the_drivers():
+    import inspect
+    scipy_bvp = pytest.importorskip("scipy.integrate").solve_bvp
+    from kinetic_bvp.stiff import solve_generic
+    ours = inspect.signature(solve_bvp).parameters
+    theirs = inspect.signature(scipy_bvp).parameters
+    for name in ("tol", "max_nodes", "verbose", "bc_tol", "p", "S"):
+        assert ours[name].default == theirs[name].default, name
+    driver = inspect.signature(solve_generic).parameters
+    for name in ("max_refinements", "max_steps", "min_step", "degree", "scheme"):
+        assert ours[name].default == driver[name].default, name
+
+
+def test_theta_start_needs_theta():
+    with pytest.raises(ValueError, match="theta_start is given without theta"):
+        solve_bvp(bratu_fun, bratu_bc, X5, Y5, theta_start=[1.0])
+    with pytest.raises(ValueError, match="theta_start has shape"):
+        solve_bvp(lambda x, y, th: bratu_fun(x, y), lambda ya, yb, th: bratu_bc(ya, yb), X5, Y5,
+                  theta=[1.0], theta_start=[1.0, 2.0])
+
+
+def test_a_given_workspace_is_used():
+    first = solve_bvp(bratu_fun, bratu_bc, X5, Y5, tol=1e-6)
+    ws = first.generic.workspace
+    again = solve_bvp(bratu_fun, bratu_bc, X5, Y5, tol=1e-6, workspace=ws)
+    assert again.success and again.generic.workspace is ws
+
+
+def test_an_unsolvable_start_is_status_2_with_the_guess_returned():
+    res = solve_bvp(bratu_fun, bratu_bc, X5, np.full((2, 5), 1e300), tol=1e-6)
+    assert res.status == 2 and not res.success and "not solved" in res.message
+    assert np.all(np.isnan(res.rms_residuals))
+
+
+def test_supersensitive_shock_is_status_5_or_2_not_success():
+    from kinetic_bvp.stiff import BURGERS_SHOCK
+    fun, bc = BURGERS_SHOCK.scipy_form()
+    x = np.linspace(-1, 1, 33)
+    res = solve_bvp(fun, bc, x, BURGERS_SHOCK.guess((x + 1) / 2, 0.1)[:2], tol=1e-6, theta=[0.05], max_nodes=20001,
+                    theta_start=[0.1])
+    assert res.status == {2: 2, 5: 5}[res.generic.status] and not res.success
+    if res.status == 5:
+        assert res.message.startswith("The collocation system is too ill-conditioned")
+
+
+@pytest.mark.parametrize("generic, ours", [(1, 1), (2, 2), (3, 6), (4, 4), (5, 5)])
+def test_driver_statuses_map_to_the_documented_ones(monkeypatch, generic, ours):
+    # the driver's statuses (kinetic_bvp.stiff) against this entry point's table (docs/bvp.md)
+    import kinetic_bvp.bvp.solve as sv
+    from kinetic_bvp.stiff import GenericResult
+
+    def fake(bvp, guess, tol, theta, **kw):
+        return GenericResult(status=generic, message=f"driver status {generic}", fun=None, p=np.zeros(0),
+                             theta=np.asarray(theta, float), tol=tol)
+    monkeypatch.setattr(sv, "solve_generic", fake)
+    res = solve_bvp(bratu_fun, bratu_bc, X5, Y5, tol=1e-6)
+    assert res.status == ours and not res.success and res.message == f"driver status {generic}"

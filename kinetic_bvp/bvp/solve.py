@@ -338,13 +338,15 @@ def roundoff_floor(res: GenericResult) -> float:
 
 
 def _rms_residuals(ref: _Reformulated, fun: MeshFunction, p, theta, a, b):
+    """Per interval: rms over the states and over the midpoints between consecutive local nodes
+    (0, the collocation points, 1) of |y_h' - f(x, y_h)| / (1 + |f|)."""
     nodes = np.unique(np.concatenate([fun.tau, [1.0]]))
     s = 0.5 * (nodes[:-1] + nodes[1:])
     X = fun.evaluate_local(s)                         # nx x N x ns
     dX = fun.evaluate_local(s, derivative=True)
     nx, N, ns = X.shape
     flat = X.reshape(nx, -1)
-    xx = flat[ref.n] if ref.uses_x else a + (b - a) * (fun.mesh[:-1, None] + np.diff(fun.mesh)[:, None] * s).ravel()
+    xx = flat[ref.n] if ref.uses_x else np.zeros(flat.shape[1])       # f does not use x then
     f = np.array(ref.f_fun(xx[None, :], flat[: ref.n], np.asarray(p, float), np.asarray(theta, float)))
     f = f.reshape(ref.n, N, ns)
     r = (dX[: ref.n] / (b - a) - f) / (1.0 + np.abs(f))
