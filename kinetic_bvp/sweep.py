@@ -580,7 +580,7 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
                     rows = {r["hash"]: r for r in fut.result()}
                 except Exception as err:  # noqa: BLE001 - a crashed worker never stops the sweep
                     rows = {}
-                    echo(f"a task of {len(chain)} case(s) failed: {type(err).__name__}: {err}")
+                    echo(f"a task of {len(chain)} case(s) failed: {task_failure_text(err)}")
                 for c in chain:
                     finish(c, rows.get(c.hash) or {"holdup": c.case.get("holdup"),
                                                     "inclination_deg": c.case.get("inclination_deg"),
@@ -599,3 +599,14 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
             executor.shutdown(wait=True)
     res.wall_time_s = time.perf_counter() - t0
     return res
+
+
+def task_failure_text(err: BaseException) -> str:
+    """Why a worker's task failed, with what to try when the worker process itself died."""
+    text = f"{type(err).__name__}: {str(err).rstrip('.')}"
+    if isinstance(err, cf.process.BrokenProcessPool):
+        text += (". The worker processes died (killed, out of memory, or failing to start). Run from a "
+                 "script, the call to run_sweep must be under `if __name__ == \"__main__\":`, because the "
+                 "workers are spawned and import the main script again (Python's multiprocessing)")
+    return text
+

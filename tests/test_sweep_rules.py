@@ -448,3 +448,16 @@ def _text(path):
         return Path(path).read_text()
     except FileNotFoundError:
         return ""
+
+
+def test_an_unguarded_script_is_told_to_use_the_main_guard(tmp_path):
+    # the spawned workers import the main script again; without the guard they die starting up,
+    # and every case failed with outcome "error" and no reason before this message existed
+    import subprocess
+    import sys
+    script = tmp_path / "unguarded.py"
+    script.write_text("from kinetic_bvp.sweep import run_sweep\n"
+                      f"run_sweep({{'base': {str(ROOT / 'configs' / 'fig1_25deg.yaml')!r}, 'mode': 'grid', "
+                      f"'vary': {{'holdup': [9, 10]}}}}, {str(tmp_path / 'out')!r}, workers=1)\n")
+    r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert "BrokenProcessPool" in r.stderr and 'if __name__ == "__main__":' in r.stderr, r.stderr[-2000:]
