@@ -26,7 +26,7 @@ CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 def _cmd_run(args) -> int:
     from .runner import run_file
-    failures = run_file(args.case, args.output, args.set)
+    failures = run_file(args.case, args.output, args.set, plots=args.plots, sensitivities=args.sensitivities)
     if failures:
         print(f"{failures} case(s) failed; see the summary.json files in {args.output}", file=sys.stderr)
     return 1 if failures else 0
@@ -157,6 +157,10 @@ def main(argv=None) -> int:
     r.add_argument("-o", "--output", required=True, help="output folder")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a case key (dotted keys reach into blocks: numerics.intervals=200)")
+    r.add_argument("--plots", action="store_true", help="also write profiles.png for every converged case "
+                                                         "(one overview.png per case file is always written)")
+    r.add_argument("--sensitivities", action="store_true",
+                   help="dH, dU, dq with respect to the parameters in each summary.json (IFT derivatives)")
     r.set_defaults(func=_cmd_run)
     f = sub.add_parser("figures", help="reproduce the paper's Fig. 1, 2, 3 and the rheology figure")
     f.add_argument("-o", "--output", required=True, help="output folder")

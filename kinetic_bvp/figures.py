@@ -91,3 +91,29 @@ def figure2(solutions_by_angle: dict, path, per_angle: int = 4):
     io.atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
+
+
+def overview_figure(solutions, path, title: str = ""):
+    """u, nu and T against y/d for the converged solutions of one case file, one line per case
+    (the overview ``kinetic-bvp run`` writes instead of one figure per case)."""
+    ok = sorted([s for s in solutions if s.converged], key=lambda s: (s.inclination_deg, s.holdup))
+    if not ok:
+        raise ValueError("refusing to draw an overview without a converged solution")
+    fig, ax = plt.subplots(1, 3, figsize=(11, 3.8), sharey=False)
+    for s in ok:
+        pr = s.profiles
+        lab = f"{s.inclination_deg:g} deg, hold-up {s.holdup:g}"
+        for a, key in zip(ax, ("u", "nu", "T")):
+            a.plot(pr[key], pr["y_over_d"], "-", lw=1, label=lab)
+    for a, lab in zip(ax, (r"$u/(gd)^{1/2}$", r"$\nu$", r"$T/(gd)$")):
+        a.set_xlabel(lab)
+        a.grid(alpha=0.3)
+    ax[0].set_ylabel("y/d")
+    if len(ok) <= 12:
+        ax[0].legend(fontsize=7)
+    fig.suptitle(f"{title}: {len(ok)} converged case(s)" if title else f"{len(ok)} converged case(s)")
+    fig.tight_layout()
+    io.atomic_savefig(fig, path, dpi=90)
+    plt.close(fig)
+    return path
+

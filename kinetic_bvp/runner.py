@@ -16,12 +16,30 @@ import numpy as np
 from . import config as cfg
 from . import io
 from . import model as mdl
-from .solution import PROFILE_COLUMNS, Solution
-from .solver import InclineSolver, Numerics
+
+# Solution, InclineSolver and Numerics (and with them CasADi) are imported on first use, so that
+# heap cases and the CLI's checks stay numpy-only; ``runner.InclineSolver`` etc. still work.
+_LAZY = {"InclineSolver": "solver", "Numerics": "solver", "Solution": "solution",
+         "PROFILE_COLUMNS": "solution"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __package__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _lazy(*names):
+    """The named classes, from this module's globals (where a test may have replaced them)."""
+    return [globals()[n] if n in globals() else __getattr__(n) for n in names]
 
 
 def solver_for(case: dict, cache: dict | None = None) -> InclineSolver:
     """The solver of an incline case (shared between cases with the same model and numerics)."""
+    InclineSolver, Numerics = _lazy("InclineSolver", "Numerics")
     key = json.dumps([case["model"], case["numerics"]], sort_keys=True)
     if cache is not None and key in cache:
         return cache[key]
@@ -47,6 +65,7 @@ def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=N
     continuation in inclination from the dense flow at 22 deg at the same hold-up.
     """
     cache = {} if cache is None else cache
+    Solution, = _lazy("Solution")
     out: list[Solution | None] = [None] * len(cases)
     groups: dict[str, list[int]] = {}
     for i, c in enumerate(cases):
@@ -107,6 +126,7 @@ def write_incline_result(case: dict, sol: Solution, outdir: Path, plot: bool = T
     The folder is ``outdir/<name>/<id>`` unless ``folder`` is given; ``extra`` entries are
     added to the summary (the sweep's hash and inputs).
     """
+    PROFILE_COLUMNS, = _lazy("PROFILE_COLUMNS")
     d = Path(folder) if folder is not None else io.confined(outdir, case["name"], case["id"])
     d.mkdir(parents=True, exist_ok=True)
     if sol.fun is not None and sol.converged:
@@ -165,8 +185,17 @@ def _diagnosis(sol) -> dict:
     return out
 
 
-def run_file(path, outdir, overrides=(), echo=print) -> int:
-    """Run every case of a case file; returns the number of failed cases."""
+NOT_REQUESTED = {"available": False, "message": "not computed: ask for them with kinetic-bvp run --sensitivities"}
+
+
+def run_file(path, outdir, overrides=(), echo=print, plots: bool = False, sensitivities: bool = False) -> int:
+    """Run every case of a case file; returns the number of failed cases.
+
+    Written: per case profile.csv and summary.json (its ``sensitivities`` entry says whether they
+    were asked for), and ``<name>/overview.png`` with the profiles of every converged case of the
+    file.  ``plots``: also profiles.png per converged case; ``sensitivities``: dH, dU, dq with
+    respect to the parameters per converged case (:mod:`kinetic_bvp.sensitivity`).
+    """
     cases = cfg.load_cases(path, overrides)
     outdir = io.prepare_output_dir(outdir)
     failures = 0
@@ -184,15 +213,17 @@ def run_file(path, outdir, overrides=(), echo=print) -> int:
     def progress(case, sol):
         nonlocal failures
         extra = None
-        if sol.converged:           # dH, dU, dq w.r.t. the parameters (CasADi IFT sensitivities, issue 7)
-            from .sensitivity import sensitivities
+        if sol.converged and sensitivities:   # dH, dU, dq w.r.t. the parameters (CasADi IFT, issue 7)
+            from .sensitivity import sensitivities as dsens
             try:
-                extra = {"sensitivities": sensitivities(sol, case)}
+                extra = {"sensitivities": dsens(sol, case)}
             except Exception as err:  # a derivative must not lose the solution
                 extra = {"sensitivities": {"available": False, "message": f"{type(err).__name__}: {err}"}}
+        elif sol.converged:
+            extra = {"sensitivities": dict(NOT_REQUESTED)}
         diag = _diagnosis(sol)
         extra = dict(extra or {}, diagnosis=diag)
-        write_incline_result(case, sol, outdir, extra=extra)
+        write_incline_result(case, sol, outdir, plot=plots, extra=extra)
         if sol.converged:
             echo(f"{case['name']}/{case['id']}: converged: H/d = {sol.H:.6g}, U/(gd)^1/2 = {sol.U:.6g} "
                  f"({sol.wall_time_s:.2f} s)" + (f" [{diag['label']}]" if diag.get("label") not in (None, "dense")
@@ -204,5 +235,9 @@ def run_file(path, outdir, overrides=(), echo=print) -> int:
                 why = f"expected: {diag.get('expected')}" if diag.get("expected") else ""
             echo(f"{case['name']}/{case['id']}: {sol.outcome}: {sol.message}" + (f"\n    why: {why}" if why else ""))
 
-    solve_incline_cases(cases, progress=progress)
+    sols = solve_incline_cases(cases, progress=progress)
+    ok = [s for s in sols if s.converged]
+    if ok:
+        from .figures import overview_figure
+        overview_figure(ok, io.confined(outdir, cases[0]["name"], "overview.png"), title=cases[0]["name"])
     return failures

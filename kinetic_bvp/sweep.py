@@ -603,8 +603,9 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
 
 def task_failure_text(err: BaseException) -> str:
     """Why a worker's task failed, with what to try when the worker process itself died."""
+    from concurrent.futures.process import BrokenProcessPool
     text = f"{type(err).__name__}: {str(err).rstrip('.')}"
-    if isinstance(err, cf.process.BrokenProcessPool):
+    if isinstance(err, BrokenProcessPool):
         text += (". The worker processes died (killed, out of memory, or failing to start). Run from a "
                  "script, the call to run_sweep must be under `if __name__ == \"__main__\":`, because the "
                  "workers are spawned and import the main script again (Python's multiprocessing)")

@@ -111,3 +111,20 @@ def test_figure2_shows_profiles_from_thinnest_to_thickest(saved, tmp_path, n):
         s = next(s for s in sols[25.0] if s.H == H)
         assert (f"H/d={H:.3g}", (s.profiles["nu"][-1], H)) in [(a, tuple(b)) for a, b in notes]
     assert fig.axes[0].get_ylabel() == "y/d"
+
+
+def test_overview_draws_every_converged_case_of_a_file_in_order(saved, tmp_path):
+    sols = [_sol(25.0, 8.0), _sol(25.0, 2.0), _sol(25.0, 5.0, converged=False)]
+    figures.overview_figure(sols, tmp_path / "o.png", title="fig1_25deg")
+    (fig, path, kw), = saved
+    assert path.endswith("o.png")
+    assert [ax.get_xlabel() for ax in fig.axes] == [r"$u/(gd)^{1/2}$", r"$\nu$", r"$T/(gd)$"]
+    for ax, key in zip(fig.axes, ("u", "nu", "T")):
+        assert len(ax.lines) == 2                               # the unconverged case is left out
+        for line, s in zip(ax.lines, (sols[1], sols[0])):       # ordered by hold-up
+            x, y = _xy(line)
+            assert np.array_equal(x, s.profiles[key]) and np.array_equal(y, s.profiles["y_over_d"])
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["25 deg, hold-up 2", "25 deg, hold-up 8"]
+    assert fig._suptitle.get_text() == "fig1_25deg: 2 converged case(s)"
+    with pytest.raises(ValueError, match="without a converged solution"):
+        figures.overview_figure([sols[2]], tmp_path / "none.png")

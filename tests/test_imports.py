@@ -24,6 +24,8 @@ def loaded_by(body):
 @pytest.mark.parametrize("body", [
     "import kinetic_bvp.heap as h; h.solve_heap(25.0, 68.0)",
     "import kinetic_bvp.config as c; c.load_cases('configs/heap_fig3.yaml')",
+    "from kinetic_bvp.runner import run_file\nimport tempfile\nassert run_file('configs/heap_fig3.yaml', "
+    "tempfile.mkdtemp(), echo=lambda s: None) == 0",
     "from kinetic_bvp import cli\ntry:\n    cli.main(['--help'])\nexcept SystemExit:\n    pass",
 ])
 def test_numpy_only_paths_load_neither_casadi_nor_matplotlib(body):

@@ -131,7 +131,16 @@ def test_cli_run_writes_results_and_reports_failure(tmp_path):
     assert summ["converged"] and summ["case"]["holdup"] == 3.5
     header = (d / "profile.csv").read_text().splitlines()[0]
     assert header == "y_over_d,u,nu,T,S,p,Q,L_over_d,V"
+    # by default one overview per case file, no per-case plot and no sensitivities (issue 13, item 6)
+    assert not (d / "profiles.png").exists() and (out / "c" / "overview.png").stat().st_size > 1000
+    assert summ["sensitivities"] == {"available": False,
+                                     "message": "not computed: ask for them with kinetic-bvp run --sensitivities"}
+    r = subprocess.run([sys.executable, "-m", "kinetic_bvp.cli", "run", str(case), "-o", str(out),
+                        "--set", "holdup=3.5", "--plots", "--sensitivities"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
     assert (d / "profiles.png").stat().st_size > 1000
+    assert json.loads((d / "summary.json").read_text())["sensitivities"]["available"] is True
     bad = subprocess.run([sys.executable, "-m", "kinetic_bvp.cli", "run", str(case), "-o", str(out),
                           "--set", "holdup_x=3"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "did you mean 'holdup'" in bad.stderr

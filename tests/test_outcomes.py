@@ -70,8 +70,10 @@ def failed_case(folder, outcome, *parts, label=None):
 # Incline scene through `kinetic-bvp run`
 # ---------------------------------------------------------------------------
 def test_converged_cases_leave_profiles_and_labels(cli, tmp_path):
-    rc, out, err = cli("run", F22, "--set", "holdup=[3,0.4]", "--set", "numerics.method=newton", "-o", tmp_path)
+    rc, out, err = cli("run", F22, "--set", "holdup=[3,0.4]", "--set", "numerics.method=newton", "-o", tmp_path,
+                       "--plots")
     assert rc == 0 and "failed" not in err, err
+    assert (tmp_path / "fig1_22deg" / "overview.png").stat().st_size > 10000
     # hold-up 0.4: H/d < 1 while L/d >= 1 by the chain rule "max" (L = max(d, L_20)), so the chain
     # length reaches the depth whatever the solution
     for cid, label in (("holdup_3", "dense"), ("holdup_0.4", "chain_reaches_depth")):

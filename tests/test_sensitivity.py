@@ -81,7 +81,7 @@ def test_tangential_restitution_through_eq14(solver):
 
 def test_run_writes_sensitivities_to_the_summary(tmp_path):
     configs = Path(__file__).resolve().parent.parent / "configs"
-    failures = run_file(configs / "fig1_25deg.yaml", tmp_path, ["holdup=5"], echo=lambda *a: None)
+    failures = run_file(configs / "fig1_25deg.yaml", tmp_path, ["holdup=5"], echo=lambda *a: None, sensitivities=True)
     assert failures == 0
     summary = json.loads(next(tmp_path.rglob("summary.json")).read_text())
     block = summary["sensitivities"]
