@@ -94,7 +94,6 @@ def _cmd_sweep(args) -> int:
 
     def on_term(signum, frame):          # SIGTERM: stop workers like Ctrl-C
         raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, on_term)
     executor = None
     if args.dask:
         try:
@@ -103,12 +102,15 @@ def _cmd_sweep(args) -> int:
             print("error: --dask needs the 'distributed' package (pip install distributed)", file=sys.stderr)
             return 2
         executor = Client(args.dask).get_executor()
+    previous = signal.signal(signal.SIGTERM, on_term)
     try:
         res = run_sweep(args.sweep, args.output, workers=args.workers, retry_failed=args.retry_failed,
                         plot=args.plots, executor=executor, max_cases=args.max_cases)
     except KeyboardInterrupt:
         print("interrupted: finished cases are kept; run the same command again to resume", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)      # an in-process caller keeps its own handler
     print(f"sweep: {len(res.cases)} case(s): {res.computed} computed, {res.skipped} skipped (earlier run), "
           f"{res.failed} not converged; {res.wall_time_s:.1f} s; table {Path(args.output) / 'results.csv'}")
     return 1 if res.failed else 0

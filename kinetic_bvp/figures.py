@@ -18,7 +18,7 @@ STYLES = {22.0: ("-.", "^", "tab:green"), 25.0: ("--", "s", "tab:orange"), 28.0:
 
 
 def profile_figure(sol, path):
-    """u, nu, T and S/p against y/d for one converged solution."""
+    """u, nu, T and L/d against y/d for one converged solution."""
     if not sol.converged:
         raise ValueError("refusing to plot an unconverged solution")
     pr = sol.profiles
@@ -38,13 +38,14 @@ def profile_figure(sol, path):
 
 
 def _style(angle):
-    return STYLES.get(float(angle), ("-", "o", None))
+    """Line style, symbol and colour of an inclination: the paper's three, else one fixed colour
+    per whole degree (so an angle's model line and flow-rule symbols share it)."""
+    return STYLES.get(float(angle), ("-", "o", f"C{int(round(float(angle))) % 10}"))
 
 
 def figure1(solutions_by_angle: dict, path):
     """Fig. 1: U/(g d)^1/2 vs H/d, model lines and Pouliquen's flow rule (symbols)."""
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    Hmax = 0
     for angle, sols in sorted(solutions_by_angle.items()):
         ok = sorted([s for s in sols if s.converged], key=lambda s: s.H)
         if not ok:
@@ -52,7 +53,6 @@ def figure1(solutions_by_angle: dict, path):
         ls, mk, col = _style(angle)
         H = np.array([s.H for s in ok])
         U = np.array([s.U for s in ok])
-        Hmax = max(Hmax, H.max())
         ax.plot(H, U, ls, color=col, label=f"model, {angle:g}$^\\circ$")
         Hd = np.linspace(1, H.max(), 14)
         Ud = ref.pouliquen_velocity(Hd, angle)

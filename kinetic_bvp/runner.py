@@ -134,6 +134,8 @@ def write_incline_result(case: dict, sol: Solution, outdir: Path, plot: bool = T
         if plot:
             from .figures import profile_figure
             profile_figure(sol, d / "profiles.png")
+        else:                  # not a stale plot of an earlier run beside the new profile
+            (d / "profiles.png").unlink(missing_ok=True)
     else:                      # no stale profile of an earlier run beside a failed summary
         (d / "profile.csv").unlink(missing_ok=True)
         (d / "profiles.png").unlink(missing_ok=True)

@@ -128,3 +128,13 @@ def test_overview_draws_every_converged_case_of_a_file_in_order(saved, tmp_path)
     assert fig._suptitle.get_text() == "fig1_25deg: 2 converged case(s)"
     with pytest.raises(ValueError, match="without a converged solution"):
         figures.overview_figure([sols[2]], tmp_path / "none.png")
+
+
+def test_an_angle_outside_the_paper_has_one_colour_for_its_line_and_symbols(saved, tmp_path):
+    # a user's 30 deg case: before, the model line and the flow-rule symbols took two colours
+    figures.figure1({30.0: [_sol(30.0, h) for h in (4, 8)], 31.0: [_sol(31.0, 6)]}, tmp_path / "f.png")
+    (fig, _, _), = saved
+    lines = {ln.get_label(): ln for ln in fig.axes[0].lines}
+    for a in ("30", "31"):
+        assert lines[f"model, {a}$^\\circ$"].get_color() == lines[f"Pouliquen flow rule, {a}$^\\circ$"].get_color()
+    assert lines["model, 30$^\\circ$"].get_color() != lines["model, 31$^\\circ$"].get_color()
