@@ -630,7 +630,15 @@ def read_coverage(data_dir: Path, module: str):
     if not files:
         return {}
     cov = coverage.Coverage(data_file=str(data_dir / "combined"), config_file=False)
-    cov.combine(files, keep=True)
+    # a subprocess still exiting can list a data file that is renamed or gone when it is read:
+    # combine what exists, and once more after a moment if a file vanished in between
+    for attempt in range(3):
+        try:
+            cov.combine([f for f in files if os.path.exists(f)], keep=True)
+            break
+        except coverage.exceptions.NoDataError:
+            time.sleep(0.5)
+            files = [str(p) for p in data_dir.glob(".mutcov*")]
     data = cov.get_data()
     by_line = {}
     for f in data.measured_files():
