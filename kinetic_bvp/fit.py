@@ -445,7 +445,8 @@ def _chain_order(points: list) -> list:
 
 
 def _solve_point(solver, spec: FitSpec, pt: Point, params: dict, warm, holdup=None) -> Solution:
-    """Solve one point at ``params``; where the depth is measured, Newton on the hold-up until H matches."""
+    """Solve one point at ``params``; where the depth is measured, Newton on the hold-up until H matches,
+    from the hold-up ``H * (warm hold-up / warm H)`` (the warm case's mean volume fraction; 0.58 cold)."""
     t0 = time.perf_counter()
     if holdup is None:
         holdup = pt.holdup if pt.holdup is not None else pt.H * (warm.holdup / warm.H if warm is not None else 0.58)

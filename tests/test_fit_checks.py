@@ -721,3 +721,22 @@ def test_pouliquen_points_default_to_5_percent_and_stay_below_theta2():
                r"allowed \(20.9, 32.76\) deg")
     _error(_spec(None, data={"pouliquen": {"inclination_deg": [25], "H_over_h_stop": [1.0]}}),
            r"H/d = 3.46 is not above h_stop/d = 3.46")
+
+
+@pytest.mark.parametrize("warm", [SimpleNamespace(holdup=10.0, H=18.0), None])
+def test_depth_point_starts_from_the_warm_cases_mean_volume_fraction(warm):
+    # the docstring of _solve_point: hold-up = H * (warm hold-up / warm H), or H * 0.58 cold
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    class Solver:
+        def solve(self, theta, warm=None, cold_fallback=True):
+            seen.append(float(theta[mdl.PARAMETER_NAMES.index("holdup")]))
+            raise Stop
+    spec = SimpleNamespace(theta=lambda pt, params, holdup: np.array([0.4, holdup, 0.6, 0.5, 1.0, 0.037, 1.0]))
+    pt = fit.Point("a", 25.0, 1.0, 0.1, H=20.0)
+    with pytest.raises(Stop):
+        fit._solve_point(Solver(), spec, pt, {}, warm)
+    assert seen == [pytest.approx(20.0 * (10.0 / 18.0 if warm is not None else 0.58), rel=1e-12)]
