@@ -530,6 +530,8 @@ def existence_map(incl_grid, holdup_grid, restitution: float = 0.60, chain_const
                 why = (f"material {old_mat} (this run: {mat})" if old_mat != mat else
                        f"{len(off)} points off this grid (e.g. {off[0]['inclination_deg']} deg, hold-up "
                        f"{off[0]['holdup']})")
+                if old_mat is None:         # an interrupted write, or a deleted state file
+                    why = f"no readable {state_path.name} beside it, so its material is unknown"
                 raise ValueError(f"{csv_path} holds a map with {why}; resuming would mix or drop its rows. "
                                  "Write to another folder, or pass resume=False (--fresh) to start over.")
             for r in old_rows:
