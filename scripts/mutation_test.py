@@ -93,7 +93,7 @@ TESTS = {
                     "test_incline"],
     "runner.py": ["test_runner_checks", "test_outcomes", "test_commands"],
     "sensitivity.py": ["test_sensitivity_checks", "test_sensitivity"],
-    "solution.py": ["test_incline", "test_guards", "test_ivp_independent"],
+    "solution.py": ["test_incline", "test_guards", "test_ivp_independent", "test_solution_io"],
     "solver.py": ["test_solver_control", "test_solver_paths", "test_incline", "test_guards",
                   "test_ivp_independent", "test_collocation", "test_outcomes"],
     "stiff.py": ["test_stiff_parts", "test_stiff"],

@@ -415,3 +415,12 @@ def test_driver_statuses_map_to_the_documented_ones(monkeypatch, generic, ours):
     monkeypatch.setattr(sv, "solve_generic", fake)
     res = solve_bvp(bratu_fun, bratu_bc, X5, Y5, tol=1e-6)
     assert res.status == ours and not res.success and res.message == f"driver status {generic}"
+
+
+def test_an_entry_that_is_not_a_number_or_expression_is_named():
+    with pytest.raises(ValueError, match=r"fun\(x, y\) returned an entry of type str"):
+        solve_bvp(lambda x, y: np.array([[y[1, 0]], ["zero"]], dtype=object), bratu_bc, X5, Y5)
+    # plain numbers are fine entries: y'' = 0 with y(0) = 0, y(1) = 1 is y = x
+    res = solve_bvp(lambda x, y: np.array([[y[1, 0]], [0.0]], dtype=object), lambda ya, yb: np.array([ya[0], yb[0] - 1]),
+                    X5, Y5, tol=1e-8)
+    assert res.success and abs(res.sol(0.3)[0] - 0.3) < 1e-12
