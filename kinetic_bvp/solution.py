@@ -288,7 +288,7 @@ class Solution:
             s.numerics = Numerics(**meta["numerics"])
         s.stats = dict(meta["stats"])
         s.converged, s.outcome, s.message = meta["converged"], meta["outcome"], meta["message"]
-        s.checks = Checks(**{k: (math.nan if v is None and k != "worst" else v) for k, v in meta["checks"].items()})
+        s.checks = Checks(**meta["checks"])          # NaN (not computed) is kept as NaN by json
         s.failed_checks = tuple(meta["failed_checks"])
         s.wall_time_s = math.nan if meta["wall_time_s"] is None else meta["wall_time_s"]
         if fun is not None and meta["H"] is not None:

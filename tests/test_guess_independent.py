@@ -114,6 +114,24 @@ def test_dense_core_guess_is_hydrostatic(incl, hold):
     phi = ind.numeric_model()["mat_np"](nu, T, S, 0.6, 0.5)["phi"]
     assert np.allclose(T, p / phi, rtol=1e-10)
     assert np.all(Q == 0) and np.all(np.diff(u) > 0) and u[0] == pytest.approx(math.sqrt(T[0]))
+    # du/dy = S / (eta(nu, T)): the shear-stress relation with the independent model's viscosity
+    # (trapezoidal rule, as the guess integrates it)
+    mu = ind.numeric_model()["mat_np"](nu, T, S, 0.6, 0.5)["mu"]
+    y = t * H
+    want = math.sqrt(T[0]) + np.concatenate([[0.0], np.cumsum(0.5 * (S / mu)[1:] * np.diff(y)
+                                                              + 0.5 * (S / mu)[:-1] * np.diff(y))])
+    assert np.allclose(u, want, rtol=1e-10)
+
+
+def test_shot_base_velocity_meets_the_slip_condition(nu_top):
+    # u_base of shoot_from_top is the slip velocity of (36)-(37) at the shot base state: the
+    # package's own base residual of the slip condition vanishes there
+    _, x, _, u_base = gs.shoot_from_top(np.array([nu_top]), _theta(*CASE), OPTS, 200)
+    S, u, nu, Q, T, V = x[:, 0]
+    xb = np.array([S, u_base[0], nu, Q, T, 0.0])
+    slip = mdl.base_residuals(xb, _theta(*CASE), OPTS)[0]
+    assert abs(slip) < 1e-12 * max(1.0, abs(S))
+    assert u_base[0] > 0
 
 
 # ---------------------------------------------------------------------------

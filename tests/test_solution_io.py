@@ -2,6 +2,7 @@
 neighbour (issue 13, item 4).  The expected values are the solution's own before saving (a round
 trip must be exact) and a cold solve of the neighbour (an independent path to the same answer)."""
 import json
+import math
 
 import numpy as np
 import pytest
@@ -61,3 +62,12 @@ def test_a_file_that_is_not_a_solution_is_refused(tmp_path):
     np.savez(p, meta=np.array(json.dumps({"format": "something else"})))
     with pytest.raises(ValueError, match="not a kinetic_bvp solution file"):
         Solution.load(p)
+
+
+def test_an_empty_solution_round_trips_and_nan_checks_stay_nan(tmp_path):
+    # a Solution never solved has no options, numerics or polynomial: save and load keep it so,
+    # and checks that were NaN (not computed) come back as NaN floats, with worst still a string
+    back = Solution.load(Solution().save(tmp_path / "e.npz"))
+    assert back.options is None and back.numerics is None and back.fun is None and not back.converged
+    assert all(isinstance(v, float) and math.isnan(v) for k, v in back.checks.as_dict().items() if k != "worst")
+    assert back.checks.worst == ""
