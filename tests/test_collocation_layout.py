@@ -114,3 +114,16 @@ def test_equidistribute_gives_n_intervals_of_equal_error_share():
         F = np.concatenate([[0.0], np.cumsum(dens * h)])
         shares = np.diff(np.interp(new, mesh, F))
         assert np.allclose(shares, F[-1] / n, rtol=1e-10)
+
+
+def test_default_names_and_the_build_time():
+    # names are for diagnostics (the BVP docstring): without them, x0.., p0.., x0'.., bc_a0.., bc_b0..
+    import time
+    b = BVP(n_x=2, n_p=1, n_theta=0, f=lambda x, p, th: [p[0] * x[1], -x[0]],
+            bc_a=lambda x, p, th: [x[0], x[1] - 1.0], bc_b=lambda x, p, th: [x[0] - 0.5])
+    assert (b.x_names, b.p_names, b.eq_names) == (["x0", "x1"], ["p0"], ["x0'", "x1'"])
+    assert (b.bc_a_names, b.bc_b_names) == (["bc_a0", "bc_a1"], ["bc_b0"])
+    t0 = time.perf_counter()
+    c = Collocation(b, 4, 2, "legendre")
+    assert 0.0 < c.build_time <= time.perf_counter() - t0
+    assert c.column_labels()[-1] == ("p0", -1, -1)
