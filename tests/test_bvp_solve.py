@@ -120,17 +120,19 @@ def test_x_dependent_rhs_on_a_shifted_interval():
     assert scaled_error(res, lambda s: np.exp(s ** 2 - 1)[None, :], 1, 2) <= 1e-9
 
 
-def test_singular_term_lane_emden():
-    # y'' + (2/x) y' + y^5 = 0, y'(0) = 0, y(1) = sqrt(3/4): y = (1 + x^2/3)^(-1/2) (scipy's S example)
+@pytest.mark.parametrize("a", [0.0, 1.0])
+def test_singular_term_lane_emden(a):
+    # y'' + (2/(x - a)) y' + y^5 = 0 on [a, a + 1], y'(a) = 0, y(a + 1) = sqrt(3/4):
+    # y = (1 + (x - a)^2/3)^(-1/2) (scipy's S example at a = 0; the singular term is S y / (x - a))
     S = np.array([[0, 0], [0, -2]])
-    x = np.linspace(0, 1, 5)
+    x = np.linspace(a, a + 1, 5)
     y = np.empty((2, x.size))
     y[0], y[1] = math.sqrt(0.75), -1e-4
     res = solve_bvp(lambda x, y: np.vstack((y[1], -y[0] ** 5)),
                     lambda ya, yb: np.array([ya[1], yb[0] - math.sqrt(0.75)]), x, y, S=S, tol=1e-8)
     assert res.success, res.message
     exact = lambda s: np.vstack([(1 + s ** 2 / 3) ** -0.5, -(s / 3) * (1 + s ** 2 / 3) ** -1.5])  # noqa: E731
-    assert scaled_error(res, exact, 0, 1) <= 1e-8
+    assert scaled_error(res, lambda x: exact(x - a), a, a + 1) <= 1e-8
 
 
 # -- the tolerance and what rounding allows ------------------------------------------
@@ -343,19 +345,6 @@ def test_a_defaulted_extra_argument_of_fun_is_not_counted():
     res = solve_bvp(lambda x, y, scale=1.0: scale * 2 * x * y, lambda ya, yb: np.array([ya[0] - 1.0]),
                     np.linspace(1, 2, 4), np.ones((1, 4)), tol=1e-8)
     assert res.success, res.message
-
-
-def test_singular_term_on_an_interval_that_does_not_start_at_zero():
-    # the Lane-Emden problem moved to [1, 2]: the singular term is S y / (x - a)
-    S = np.array([[0, 0], [0, -2]])
-    x = np.linspace(1, 2, 5)
-    y = np.empty((2, x.size))
-    y[0], y[1] = math.sqrt(0.75), -1e-4
-    res = solve_bvp(lambda x, y: np.vstack((y[1], -y[0] ** 5)),
-                    lambda ya, yb: np.array([ya[1], yb[0] - math.sqrt(0.75)]), x, y, S=S, tol=1e-8)
-    assert res.success, res.message
-    s = np.linspace(1, 2, 21) - 1
-    assert np.max(np.abs(res.sol(s + 1)[0] - (1 + s ** 2 / 3) ** -0.5)) <= 2e-8
 
 
 def test_defaults_are_scipys_and_the_drivers():
