@@ -5,7 +5,7 @@ The collocation system g(w, theta) = 0 of a solved case (its own mesh, the one
 :class:`~kinetic_bvp.solver.InclineSolver` verified) is handed to CasADi's
 Newton ``rootfinder``; the root w(theta) is then a differentiable CasADi
 expression, whose forward derivative is CasADi's parametric sensitivity
-dw/dtheta = -(dg/dw)^-1 dg/dtheta (one sparse LU of the collocation Jacobian
+dw/dtheta = -(dg/dw)^-1 dg/dtheta (one sparse QR of the collocation Jacobian
 built by AD, one solve per parameter).  H, U and the flow rate are symbolic
 functions of w (:func:`depth_integrals`, the quadrature :class:`Solution` uses),
 so their derivatives follow by the chain rule inside CasADi.  No finite
