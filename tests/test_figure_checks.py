@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import struct
 from pathlib import Path
-from types import SimpleNamespace
 
 import matplotlib
 
@@ -21,15 +20,11 @@ import pytest  # noqa: E402
 
 from kinetic_bvp import figures  # noqa: E402
 from kinetic_bvp import io as kio  # noqa: E402
+from test_figure_content import _sol as _content_sol  # noqa: E402
 
 
 def _sol(angle, hold, converged=True):
-    y = np.linspace(0, hold / 0.55, 12)
-    H = float(y[-1])
-    return SimpleNamespace(
-        converged=converged, H=H, U=0.1 * H * (1 + angle / 100), inclination_deg=angle, holdup=hold,
-        profiles={"y_over_d": y, "u": y ** 1.5 * 0.01 * angle, "nu": 0.58 - 0.1 * (y / H) ** 4,
-                  "T": 1e-3 * (1 + y / H), "L_over_d": 1 + 2 * (1 - y / H)})
+    return _content_sol(angle, hold, converged, n=12)      # test_figure_content's stand-in, 12 nodes
 
 
 def png_size(path):

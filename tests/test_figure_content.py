@@ -20,8 +20,9 @@ from kinetic_bvp import figures  # noqa: E402
 from kinetic_bvp import reference as ref  # noqa: E402
 
 
-def _sol(angle, hold, converged=True):
-    y = np.linspace(0, hold / 0.55, 30)
+def _sol(angle, hold, converged=True, n=30):
+    """A converged-looking solution of n nodes (a stand-in: the figures read only these fields)."""
+    y = np.linspace(0, hold / 0.55, n)
     H = float(y[-1])
     return SimpleNamespace(
         converged=converged, H=H, U=0.1 * H * (1 + angle / 100), inclination_deg=angle, holdup=hold,

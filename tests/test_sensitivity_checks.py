@@ -34,17 +34,7 @@ def _normal_for_effective(e_eff, beta0):
     return math.sqrt(e_eff ** 2 + 4.0 * (b - b * b * (1.0 + 5.0 * (1.0 + beta0) / (14.0 - 5.0 * (1.0 + beta0)))))
 
 
-@pytest.fixture(scope="module")
-def solver():
-    return InclineSolver()
-
-
-@pytest.fixture(scope="module")
-def case25(solver):
-    # the case of tests/test_sensitivity.py: 25 deg, hold-up 6, e = 0.6, c = 0.5, psi = pi/3
-    sol = solver.solve(inc.theta_vector(25, 6, 0.6, 0.5, math.pi / 3))
-    assert sol.converged, sol.message
-    return sol
+from test_sensitivity import case25, solver  # noqa: E402,F401  (the same 25 deg, hold-up 6 case)
 
 
 # ---------------------------------------------------------------------------
