@@ -45,7 +45,7 @@ from scipy.integrate import solve_bvp
 from . import boundary as bnd
 from . import incline as inc
 from . import model as mdl
-from .collocation import MeshFunction
+from .bvp.mesh import MeshFunction
 
 #: solve_bvp's status codes, and the two this module adds.
 STATUS_MESSAGES = {

@@ -416,7 +416,7 @@ def save_solution(path, sol):
 
 def load_solution(path, solver):
     """A :class:`Solution` usable as a warm start, from :func:`save_solution`'s file (or None)."""
-    from .collocation import MeshFunction
+    from .bvp.mesh import MeshFunction
     from .solution import Solution
     import zipfile
     try:

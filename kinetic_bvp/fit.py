@@ -16,7 +16,7 @@ Formulation of a point (the data decide):
   unknown (nuisance) of the case and (H - H_meas)/H_sigma enters the objective.
 
 The NLP: one decision vector per case, w_i (the scaled collocation unknowns of
-:class:`~kinetic_bvp.collocation.Collocation`, with H), the hold-up factor a_i if the
+:class:`~kinetic_bvp.bvp.collocation.Collocation`, with H), the hold-up factor a_i if the
 hold-up is unknown, and the running integrals c_i of u over the mesh intervals
 (c_i,k - c_i,k-1 = int_interval u dt: the depth average U_i = c_i,N is a lifted
 variable, so no constraint row is dense in w_i and the objective's Hessian is
@@ -84,7 +84,7 @@ from . import io
 from . import model as mdl
 from . import reference as ref
 from . import sensitivity as sens
-from .collocation import MeshFunction, equidistribute
+from .bvp.mesh import MeshFunction, equidistribute
 from .solution import Solution, finite_or_none as _num
 
 #: Parameters that may be fitted (case-file key names).
@@ -733,12 +733,11 @@ class FitNLP:
         for pt, sol in zip(spec.points, states):
             fun, H = sol.fun, sol.H
             col = solver.collocation(fun.N)
-            nodes = np.hstack([fun.Z, fun.x_end[:, None]])
-            xs = np.maximum(np.max(np.abs(nodes), axis=1), 1e-2)
-            ps = np.array([max(H, 1e-2)])
+            nodes = fun.node_values()
+            xs, ps = col.scales(nodes, [H], solver.workspace.policy.scale_floor)
             h = np.diff(fun.mesh)
             w = ca.MX.sym(f"w_{pt.id}", col.n_w)
-            w0 = col.pack(fun.Z, fun.x_end, [H], xs, ps)
+            w0 = col.encode(nodes, [H], xs, ps)
             seg0 = np.array(ca.Function("s", [w], [sens.velocity_segments(col, w, h, xs)])(w0)).ravel()
             Us = max(abs(float(seg0.sum())), 1e-6)
             c = ca.MX.sym(f"U_{pt.id}", col.N)           # running integral of u / Us over the intervals
@@ -893,8 +892,8 @@ class FitNLP:
         for cs in self.cases:
             wfun = ca.Function("w", [self.x], [cs["w"], cs["a"] if cs["a"] is not None else ca.MX(1.0), cs["U"]])
             w, a, U = (np.array(v).ravel() for v in wfun(x))
-            Z, xe, p = cs["col"].unpack(w, cs["xs"], cs["ps"])
-            cases.append({"fun": MeshFunction(np.asarray(cs["mesh"], float), cs["col"].tau, Z, xe),
+            f, p = cs["col"].decode(w, cs["mesh"], cs["xs"], cs["ps"])
+            cases.append({"fun": f,
                           "H": float(p[0]), "holdup": float(a[0] * cs["hold0"]), "U": float(U[0])})
         return {"success": success, "status": status, "iterations": total, "stages": stages,
                 "wall_time_s": time.perf_counter() - t0, "params": beta, "cases": cases,

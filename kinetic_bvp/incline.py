@@ -1,4 +1,4 @@
-"""The bumpy-base incline scene as a :class:`~kinetic_bvp.collocation.BVP`.
+"""The bumpy-base incline scene as a :class:`~kinetic_bvp.bvp.problem.BVP`.
 
 The depth y in [0, H] is mapped to t = y/H in [0, 1]; H is the unknown
 parameter.  See :mod:`kinetic_bvp.model` for the equations.
@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from . import model as mdl
-from .collocation import BVP
+from .bvp.problem import BVP
 
 
 #: Names of the solver's states when ``transformed`` (see :func:`make_bvp`).

@@ -38,7 +38,7 @@ from . import config as cfg
 from . import guess as gs
 from . import incline as inc
 from . import io
-from .collocation import mesh_nodes
+from .bvp.mesh import graded_mesh, mesh_nodes
 
 DENSE_LIMIT = 6000
 
@@ -60,7 +60,6 @@ def _first_case(case_or_path, overrides=()):
 def _state_at_guess(solver, theta):
     """(col, w, P, mesh, H, theta used, note) at the solver's cold start (see module docstring)."""
     nm = solver.numerics
-    from .solver import graded_mesh
     mesh = graded_mesh(nm.intervals, nm.grading)
     col = solver.collocation(nm.intervals)
     tn = mesh_nodes(mesh, col.tau)
@@ -69,9 +68,8 @@ def _state_at_guess(solver, theta):
     g = gs.dense_core_guess(th, solver.options, tn)
     X, H0 = g
     X = inc.to_solver(X, solver.options, nm.transformed)
-    xs = np.maximum(np.max(np.abs(X), axis=1), 1e-2)
-    ps = np.array([max(H0, 1e-2)])
-    w = col.pack(X[:, :-1], X[:, -1], [H0], xs, ps)
+    xs, ps = col.scales(X, [H0], solver.workspace.policy.scale_floor)
+    w = col.encode(X, [H0], xs, ps)
     P = col.parameters(th, np.diff(mesh), xs, ps)
     return col, w, P, mesh, float(H0), th, note
 
@@ -84,7 +82,7 @@ def _state_at_solution(solver, theta, sol=None):
     col = solver.collocation(fun.N)
     xs = np.asarray(sol.stats.get("x_scale"), float)
     ps = np.array([max(sol.H, 1e-2)])
-    w = col.pack(fun.Z, fun.x_end, [sol.H], xs, ps)
+    w = col.encode(fun.node_values(), [sol.H], xs, ps)
     P = col.parameters(sol.theta, np.diff(fun.mesh), xs, ps)
     note = f"converged solution ({sol.outcome}) on its final mesh of {fun.N} intervals"
     return col, w, P, fun.mesh, float(sol.H), np.asarray(sol.theta), note, sol

@@ -39,7 +39,8 @@ import casadi as ca
 import numpy as np
 
 from . import model as mdl
-from .collocation import Collocation, lagrange_basis
+from .bvp.collocation import Collocation
+from .bvp.mesh import lagrange_basis
 from .constitutive import effective_restitution
 
 #: Integral quantities whose derivatives are reported, as named in summary.json.
@@ -124,12 +125,12 @@ def mesh_jacobian(solver, fun, H: float, theta):
     """
     col = solver.collocation(fun.N)
     funs = _functions(solver, col)
-    allv = np.hstack([fun.Z, fun.x_end[:, None]])
-    xs = np.maximum(np.max(np.abs(allv), axis=1), 1e-2)
+    allv = fun.node_values()
+    xs, _ = col.scales(allv, [H], solver.workspace.policy.scale_floor)
     ps = np.array([H])
     h = np.diff(fun.mesh)
     theta = np.asarray(theta, float)
-    w0 = col.pack(fun.Z, fun.x_end, [H], xs, ps)
+    w0 = col.encode(allv, [H], xs, ps)
     w, vals, J = funs["F"](w0, theta, h, xs, ps)
     w = np.array(w).ravel()
     vals = np.array(vals).ravel()

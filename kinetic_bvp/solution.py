@@ -8,7 +8,7 @@ import numpy as np
 
 from . import incline as inc
 from . import model as mdl
-from .collocation import MeshFunction
+from .bvp.mesh import MeshFunction
 
 PROFILE_COLUMNS = ("y_over_d", "u", "nu", "T", "S", "p", "Q", "L_over_d", "V")
 

@@ -26,8 +26,6 @@ in one case, reported by :mod:`kinetic_bvp.runner` without stopping the others).
 """
 from __future__ import annotations
 
-import contextlib
-import io as _io
 import math
 import time
 from dataclasses import dataclass
@@ -38,7 +36,12 @@ import numpy as np
 from . import guess as gs
 from . import incline as inc
 from . import model as mdl
-from .collocation import Collocation, MeshFunction, defect, equidistribute, mesh_nodes
+from .bvp.collocation import Collocation
+from .bvp.continuation import Path, StepControl, follow, tangent_predictor
+from .bvp.driver import refine
+from .bvp.error import DefectControl, relative_defect
+from .bvp.mesh import MeshFunction, equidistribute, graded_mesh, halved, mesh_nodes
+from .bvp.newton import SolvePolicy, Workspace, wall_budget
 from .solution import Solution
 
 
@@ -89,75 +92,61 @@ def thin_flow_text(holdup: float) -> str:
 
 
 def path_point(theta_from, theta_to, s: float) -> np.ndarray:
-    """The parameters at s in [0, 1] on the continuation path from theta_from to theta_to:
-    linear in every parameter but the hold-up, which is interpolated geometrically."""
-    theta_from, theta_to = np.asarray(theta_from, float), np.asarray(theta_to, float)
-    ih = mdl.PARAMETER_NAMES.index("holdup")
-    th = theta_from + s * (theta_to - theta_from)
-    th[ih] = math.exp(math.log(theta_from[ih]) + s * (math.log(theta_to[ih]) - math.log(theta_from[ih])))
-    return th
+    """The parameters at s in [0, 1] on the incline's continuation path from theta_from to
+    theta_to: linear in every parameter but the hold-up, which is interpolated geometrically
+    (:class:`~kinetic_bvp.bvp.continuation.Path`)."""
+    return incline_path(theta_from, theta_to)(s)
 
 
-def halved_mesh(mesh) -> np.ndarray:
-    """The mesh with every interval split in two."""
-    mesh = np.asarray(mesh, float)
-    return np.sort(np.concatenate([mesh, 0.5 * (mesh[1:] + mesh[:-1])]))
-
-
-def graded_mesh(n: int, grading: float) -> np.ndarray:
-    """Mesh on [0, 1] clustered toward both ends: (1-a) s + a (1 - cos(pi s))/2."""
-    s = np.linspace(0.0, 1.0, n + 1)
-    return (1.0 - grading) * s + grading * 0.5 * (1.0 - np.cos(np.pi * s))
+def incline_path(theta_from, theta_to) -> Path:
+    """The continuation path of :func:`path_point`."""
+    geometric = np.array([n == "holdup" for n in mdl.PARAMETER_NAMES])
+    return Path(theta_from, theta_to, geometric=geometric)
 
 
 class InclineSolver:
-    """Collocation solver of the bumpy-base incline BVP for fixed model options and numerics."""
+    """Collocation solver of the bumpy-base incline BVP for fixed model options and numerics.
+
+    A client of the generic core: the collocation NLPs and the nonlinear solve are those of a
+    :class:`~kinetic_bvp.bvp.newton.Workspace`, the refinement loop is
+    :func:`~kinetic_bvp.bvp.driver.refine` with the defect controller, the continuation loop
+    :func:`~kinetic_bvp.bvp.continuation.follow`.  What is the incline's own: the starts
+    (anchors, guesses, shooting), the policy values (``numerics``), verification and diagnosis.
+    """
 
     def __init__(self, options: mdl.ModelOptions | None = None, numerics: Numerics | None = None):
         self.options = options or mdl.ModelOptions()
         self.numerics = numerics or Numerics()
         self.bvp = inc.make_bvp(self.options, self.numerics.transformed)
-        self._collocations: dict[int, Collocation] = {}
-        self._deadline = None            # wall-clock limit of the current solve (numerics.time_limit_s)
+        nm = self.numerics
+        self.workspace = Workspace(self.bvp, nm.degree, nm.scheme, SolvePolicy(
+            newton_tol=nm.ipopt_tol, newton_max_iter=20, ipopt_tol=nm.ipopt_tol, ipopt_max_iter=nm.max_iter,
+            ipopt_max_intervals=nm.ipopt_max_intervals, scale_floor=1e-2, method=nm.method,
+            time_limit_s=nm.time_limit_s))
         self._rk4: dict = {}
-        self.build_time = 0.0
+
+    @property
+    def _deadline(self):
+        """Wall-clock limit of the current solve (numerics.time_limit_s), or None."""
+        return self.workspace.deadline
+
+    @_deadline.setter
+    def _deadline(self, value):
+        self.workspace.deadline = value
+
+    @property
+    def build_time(self) -> float:
+        """Time spent building collocation NLPs."""
+        return self.workspace.build_time_s
 
     # ------------------------------------------------------------------
     def collocation(self, n_intervals: int) -> Collocation:
         """The (cached) collocation NLP on n_intervals."""
-        if n_intervals not in self._collocations:
-            t0 = time.perf_counter()
-            col = Collocation(self.bvp, n_intervals, self.numerics.degree, self.numerics.scheme)
-            self.build_time += time.perf_counter() - t0
-            self._collocations[n_intervals] = col
-        return self._collocations[n_intervals]
+        return self.workspace.collocation(n_intervals)
 
     def _ipopt_wall_budget(self) -> float:
-        """IPOPT's ``max_wall_time`` for the next call: the time left before the solve's deadline,
-        rounded down on the ladder 0.1 s x 2^(k/4) (at most 16 % below the time left, and only
-        a few NLP solvers built per mesh size), at most ``numerics.time_limit_s``.  Without
-        this a call begun just before the deadline could run a whole ``time_limit_s`` past it
-        (the stress run saw 94 s on a 60 s limit).  0 when less than 0.1 s is left."""
-        full = float(self.numerics.time_limit_s)
-        if self._deadline is None:
-            return full
-        left = self._deadline - time.perf_counter()
-        if left < 0.1:
-            return 0.0
-        return min(full, 0.1 * 2.0 ** (math.floor(4.0 * math.log2(left / 0.1)) / 4.0))
-
-    def _ipopt_options(self, wall: float | None = None):
-        # mumps_scaling 0: the variables and equations are scaled already, and MUMPS's own
-        # scaling of this square KKT system (zero Hessian block) is what made IPOPT stall on
-        # meshes of 600+ intervals (issue 4); with it off, eps y'' = y on 10,000 Radau-3
-        # intervals solves in one iteration (0.4 s) where the default did not finish in 25 s
-        # at 600 intervals.
-        # exact Hessian (built on the mapped one-interval graph, so cheap to build): the
-        # limited-memory approximation was tried and fails more often from cold guesses.
-        return {"ipopt.tol": self.numerics.ipopt_tol, "ipopt.constr_viol_tol": self.numerics.ipopt_tol,
-                "ipopt.max_iter": self.numerics.max_iter, "ipopt.mumps_scaling": 0,
-                "ipopt.max_wall_time": float(self.numerics.time_limit_s if wall is None else wall),
-                "ipopt.hessian_approximation": "exact"}
+        """IPOPT's ``max_wall_time`` for the next call (:func:`~kinetic_bvp.bvp.newton.wall_budget`)."""
+        return wall_budget(self._deadline, float(self.numerics.time_limit_s))
 
     def rhs_numpy(self, theta):
         """t-derivative of the solver states on numpy arrays nx x M (for defects and checks).
@@ -167,14 +156,7 @@ class InclineSolver:
         ``tests/test_backend.py`` checks agree, at a fraction of numpy's per-call overhead).
         """
         theta = np.asarray(theta, float)
-        rhs = self.bvp.rhs
-
-        def f(X, H):
-            X = np.asarray(X, float)
-            if X.shape[1] == 0:
-                return X.copy()
-            return np.array(rhs(X, float(H), theta))
-        return f
+        return lambda X, H: self.workspace.rhs(X, [float(H)], theta)
 
     # ------------------------------------------------------------------
     def rk4_function(self, substeps: int):
@@ -198,123 +180,33 @@ class InclineSolver:
             self._rk4[substeps] = step
         return self._rk4[substeps]
 
-    def _method(self, preferred: str) -> str:
-        """The solve method: ``numerics.method`` if it forces one ("newton" or "ipopt"), else ``preferred``."""
-        return preferred if self.numerics.method == "auto" else self.numerics.method
-
     def solve_on_mesh(self, theta, mesh, start: MeshFunction, H0: float, method: str = "auto"):
         """One solve of the collocation system on ``mesh`` from ``start`` (solver variables).
 
         ``method``: "ipopt" (the NLP with bounds), "newton" (CasADi's Newton
         rootfinder on the same square system: no bounds, no globalisation, fast
         from a good start) or "auto" (Newton first, IPOPT if Newton fails or
-        leaves the physical range).  Returns (fun, H, stats).
+        leaves the physical range); the policy is :mod:`kinetic_bvp.bvp.newton`'s.
+        Returns (fun, H, stats).
         """
-        N = len(mesh) - 1
-        method = self._method(method)
-        col = self.collocation(N)
-        h = np.diff(mesh)
-        if start.N == N and len(start.tau) == len(col.tau) and np.allclose(start.tau, col.tau) \
-                and np.allclose(start.mesh, mesh):
-            Z0, xe0 = start.Z, start.x_end
-        else:
-            tn = mesh_nodes(mesh, col.tau)
-            vals = start(tn)
-            Z0, xe0 = vals[:, :-1], vals[:, -1]
-        allv = np.hstack([Z0, xe0[:, None]])
-        xs = np.maximum(np.max(np.abs(allv), axis=1), 1e-2)
-        ps = np.array([max(H0, 1e-2)])
-        w0 = col.pack(Z0, xe0, [H0], xs, ps)
-        lb, ub = col.bounds(xs, ps)
-        P = col.parameters(theta, h, xs, ps)
-        stats = {"collocation": col, "x_scale": xs, "attempts": []}
-        methods = ["newton", "ipopt"] if method == "auto" else [method]
-        if method == "auto" and N > self.numerics.ipopt_max_intervals:
-            methods = ["newton"]      # IPOPT's MUMPS factorisations stall on large meshes (issue 4)
-        captured = _io.StringIO()
-        for m in methods:
-            t0 = time.perf_counter()
-            with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured):
-                w, g, ok, status, iters = self._run(m, col, w0, P, lb, ub)
-            wall = time.perf_counter() - t0
-            stats["attempts"].append((m, status, iters, wall))
-            if ok:
-                break
-        Z, xe, p = col.unpack(w, xs, ps)
-        fun = MeshFunction(np.asarray(mesh, float), col.tau, Z, xe)
-        stats.update({"status": status, "success": ok, "method": m,
-                      "iterations": sum(a[2] for a in stats["attempts"]),
-                      "wall_time_s": sum(a[3] for a in stats["attempts"]), "g": g})
-        return fun, float(p[0]), stats
-
-    @staticmethod
-    def _roundoff_floor(col, P):
-        """Smallest collocation residual round-off lets Newton reach: the rows are
-        (sum_r C_rj z_r)/h - f/x_scale, so 10 eps max_j sum_r |C_rj| / min h (|z| <= 1)."""
-        h = np.asarray(P)[col.bvp.n_theta:col.bvp.n_theta + col.N]
-        return 10.0 * np.finfo(float).eps * float(np.abs(col.C).sum(axis=0).max()) / float(h.min())
-
-    def _run(self, m, col, w0, P, lb, ub):
-        """One Newton or IPOPT run: (w, g, ok, status, iterations). CasADi's messages are captured."""
-        if m == "newton":
-            rf = col.solver("newton", {"abstol": self.numerics.ipopt_tol, "max_iter": 20})
-            err = None
-            try:
-                w = np.array(rf(w0, P)).ravel()
-                rst = rf.stats()
-            except RuntimeError as e:   # casadi raises on NaN in the first evaluation
-                w = np.full_like(w0, np.nan)
-                err = str(e).strip().splitlines()[-1][:200]
-                rst = {"success": False, "return_status": f"error: {err}", "iter_count": 0}
-            g = np.array(col.g_fun(w, P)).ravel()
-            finite = bool(np.all(np.isfinite(g)))
-            small = finite and np.max(np.abs(g)) <= max(10 * self.numerics.ipopt_tol, self._roundoff_floor(col, P))
-            inside = bool(np.all(w >= lb - 1e-12) and np.all(w <= ub + 1e-12))
-            # accepted on our own residual test: Newton also stops (without "success") when its
-            # steps fall below 1e-12 with the residual at the round-off floor, just above abstol
-            ok = small and inside
-            status = rst.get("return_status", "?") or "stopped"
-            if ok:
-                status = "success"
-            elif small:
-                status = "left physical range"
-            elif status == "success":
-                status = "residual too large"
-            iters = int(rst.get("iter_count", -1))
-        else:
-            wall = self._ipopt_wall_budget()
-            if wall <= 0.0:
-                return (np.full_like(w0, np.nan), np.full(col.n_g, np.nan), False,
-                        "time limit (numerics.time_limit_s) reached before IPOPT could start", 0)
-            solver = col.solver("ipopt", self._ipopt_options(wall))
-            try:
-                res = solver(x0=w0, p=P, lbg=0, ubg=0, lbx=lb, ubx=ub)
-                w = np.array(res["x"]).ravel()
-                g = np.array(res["g"]).ravel()
-            except RuntimeError:  # pragma: no cover - e.g. NaN in the first evaluation
-                w = np.full_like(w0, np.nan)
-                g = np.full(col.n_g, np.nan)
-            rst = solver.stats()
-            ok = bool(rst.get("success", False))
-            status = rst.get("return_status", "?")
-            iters = int(rst.get("iter_count", -1))
-        return w, g, ok, status, iters
+        fun, p, info = self.workspace.solve_on_mesh(theta, mesh, start, [H0], method)
+        return fun, float(p[0]), info
 
     def defect_per_interval(self, fun: MeshFunction, H: float, theta, xs):
-        """Relative defect max_k |r_k| / (1 + |f_k|) (scaled variables) on each interval, and its argmax state."""
+        """Relative defect max_k |r_k| / (x_scale + |f_k|) (scaled variables) on each interval, and
+        per state (:func:`~kinetic_bvp.bvp.error.relative_defect`)."""
         f = self.rhs_numpy(theta)
-        _, r, fv = defect(fun, lambda X: f(X, H))
-        rel = np.abs(r) / (xs[:, None, None] + np.abs(fv))
-        per_state = rel.max(axis=2)                 # nx x N
-        return per_state.max(axis=0), per_state
+        return relative_defect(fun, lambda X: f(X, H), xs)
 
     # ------------------------------------------------------------------
     def _attempt(self, theta, start: MeshFunction, H0: float, mesh=None, solved: dict | None = None):
         """Solve on a mesh, then refine until the defect meets the tolerance.
 
-        Refinement: first redistribute the nodes to equidistribute the defect
-        (same N, so the NLP already built is reused); if the defect is still
-        above tolerance, double N (sizes N0 * 2^k, so builds are shared between cases).
+        Refinement (:func:`~kinetic_bvp.bvp.driver.refine` with
+        :class:`~kinetic_bvp.bvp.error.DefectControl`): first redistribute the nodes to
+        equidistribute the defect (same N, so the NLP already built is reused); if the defect is
+        still above tolerance, double N (sizes N0 * 2^k, so builds are shared between cases); a
+        failed solve on the new mesh is retried with every interval of the old one halved.
         """
         nm = self.numerics
         mesh = graded_mesh(nm.intervals, nm.grading) if mesh is None else mesh
@@ -323,66 +215,32 @@ class InclineSolver:
         else:
             fun, H, st = self.solve_on_mesh(theta, mesh, start, H0)
         history = [(len(mesh) - 1, st["method"], st["status"], st["iterations"])]
-        total_iter, total_wall = st["iterations"], st["wall_time_s"]
-        redistributed = 0
-        for _ in range(nm.max_refinements):
-            if not st["success"]:
-                break
-            if self._deadline is not None and time.perf_counter() > self._deadline:
+        totals = {"iterations": st["iterations"], "wall": st["wall_time_s"]}
+        if st["success"]:
+            def solve(new_mesh, frm, p_from, what="refine"):
+                f2, H2, st2 = self.solve_on_mesh(theta, new_mesh, frm, float(p_from[0]))
+                history.append((len(new_mesh) - 1, st2["method"], st2["status"], st2["iterations"]))
+                totals["iterations"] += st2["iterations"]
+                totals["wall"] += st2["wall_time_s"]
+                return f2, np.array([H2]), st2
+            control = DefectControl(
+                lambda f, p, info: self.defect_per_interval(f, float(p[0]), theta, info["x_scale"])[0],
+                nm.degree + 1, nm.max_intervals)
+            out = refine((fun, np.array([H]), st), control, solve, nm.defect_tol, nm.max_refinements,
+                         nm.max_intervals, self._deadline)
+            fun, p, st = out.state
+            H = float(p[0])
+            if out.status == -1:
                 st = dict(st, time_limit=True)
-                break
-            err, _ = self.defect_per_interval(fun, H, theta, st["x_scale"])
-            if err.max() <= nm.defect_tol:
-                break
-            if redistributed < 2:
-                new_mesh = equidistribute(fun.mesh, err, nm.degree + 1, fun.N)
-                redistributed += 1
-            elif 2 * fun.N <= nm.max_intervals:
-                new_mesh = equidistribute(fun.mesh, err, nm.degree + 1, 2 * fun.N)
-                redistributed = 1
-            else:
-                break
-            fun2, H2, st2 = self.solve_on_mesh(theta, new_mesh, fun, H)
-            history.append((len(new_mesh) - 1, st2["method"], st2["status"], st2["iterations"]))
-            total_iter += st2["iterations"]
-            total_wall += st2["wall_time_s"]
-            if not st2["success"] and 2 * fun.N <= nm.max_intervals:
-                # too big a jump: halve every interval of the current mesh instead
-                split = halved_mesh(fun.mesh)
-                fun2, H2, st2 = self.solve_on_mesh(theta, split, fun, H)
-                history.append((len(split) - 1, st2["method"], st2["status"], st2["iterations"]))
-                total_iter += st2["iterations"]
-                total_wall += st2["wall_time_s"]
-                redistributed = 0
-            if not st2["success"]:
-                break
-            fun, H, st = fun2, H2, st2
         st = dict(st)
-        st["iterations_total"], st["solve_time_total"], st["history"] = total_iter, total_wall, history
+        st["iterations_total"], st["solve_time_total"], st["history"] = totals["iterations"], totals["wall"], history
         return fun, H, st
 
     def predict(self, fun: MeshFunction, H: float, theta_from, theta_to):
-        """Tangent predictor: the solution at theta_to to first order from the one at theta_from.
-
-        dw = -(dg/dw)^-1 dg/dtheta (theta_to - theta_from) on fun's mesh (implicit-function
-        theorem, :meth:`Collocation.tangent`).  Returns (MeshFunction, H), or the solution
-        itself (zeroth order) if the tangent is not finite.
-        """
-        col = self.collocation(fun.N)
-        if len(fun.tau) != len(col.tau) or not np.allclose(fun.tau, col.tau):
-            vals = fun(mesh_nodes(fun.mesh, col.tau))     # another degree or scheme: resample
-            fun = MeshFunction(fun.mesh, col.tau, vals[:, :-1], vals[:, -1])
-        xs = np.maximum(np.max(np.abs(fun.node_values()), axis=1), 1e-2)
-        ps = np.array([max(H, 1e-2)])
-        w = col.pack(fun.Z, fun.x_end, [H], xs, ps)
-        h = np.diff(fun.mesh)
-        P0 = col.parameters(theta_from, h, xs, ps)
-        P1 = col.parameters(theta_to, h, xs, ps)
-        dw = col.tangent(w, P0, P1 - P0)
-        if not np.all(np.isfinite(dw)):
-            return fun, H
-        Z, xe, p = col.unpack(w + dw, xs, ps)
-        return MeshFunction(fun.mesh, fun.tau, Z, xe), float(p[0])
+        """Tangent predictor: the solution at theta_to to first order from the one at theta_from
+        (:func:`~kinetic_bvp.bvp.continuation.tangent_predictor`).  Returns (MeshFunction, H)."""
+        f, p = tangent_predictor(self.workspace, fun, [H], theta_from, theta_to)
+        return f, float(p[0])
 
     def _adapt_on_path(self, theta, fun: MeshFunction, H: float, st: dict):
         """Keep the mesh fitted to the solution along a continuation path.
@@ -414,46 +272,44 @@ class InclineSolver:
                      progress=None):
         """Follow solutions from theta_from to theta_to (hold-up interpolated geometrically).
 
-        Natural-parameter continuation in s in [0, 1] with a tangent predictor
-        (:meth:`predict`) and Newton (IPOPT on small steps) as corrector.  Adaptive step:
-        grow by 1.6 after a success in at most 6 iterations, halve after a failure (the
-        step is rejected), give up below 1/1024.  Returns (fun, H, stats, path).
+        Natural-parameter continuation (:func:`~kinetic_bvp.bvp.continuation.follow`) in s in
+        [0, 1] with a tangent predictor (:meth:`predict`) and Newton (IPOPT on small steps) as
+        corrector, on the starting solution's own mesh (already adapted to its layers:
+        interpolating it onto a coarser mesh moves it away from that mesh's discrete
+        solution), re-fitted after each step (:meth:`_adapt_on_path`).  Adaptive step: grow by
+        1.6 after a success in at most 6 iterations, halve after a failure (the step is
+        rejected), give up below 1/1024.  Returns (fun, H, stats, path).
         """
-        theta_from, theta_to = np.asarray(theta_from, float), np.asarray(theta_to, float)
+        path = incline_path(theta_from, theta_to)
 
-        def at(s):
-            return path_point(theta_from, theta_to, s)
+        def step(state, s0, s1, ds):
+            fun, p, _ = state
+            start, Hg = self.predict(fun, float(p[0]), path(s0), path(s1))
+            f2, H2, st = self.solve_on_mesh(path(s1), fun.mesh, start, Hg,
+                                            method="newton" if ds > 0.02 else "auto")
+            return f2, np.array([H2]), st
 
-        fun, H = sol_from.fun, sol_from.H
-        s, ds, steps, path = 0.0, 1.0, 0, []
-        # continue on the starting solution's own mesh (already adapted to its layers):
-        # interpolating it onto a coarser mesh moves it away from that mesh's discrete solution
-        mesh = fun.mesh
-        last = None                      # stats of the last successful solve
-        while s < 1.0 - 1e-12 and steps < max_steps:
-            if self._deadline is not None and time.perf_counter() > self._deadline:
-                return None, None, {"status": f"time limit ({self.numerics.time_limit_s:g} s) reached",
-                                    "path": path, "reached": s}, path
-            steps += 1
-            s_try = min(1.0, s + ds)
-            th = at(s_try)
-            start, Hg = self.predict(fun, H, at(s), th)
-            f2, H2, st = self.solve_on_mesh(th, mesh, start, Hg, method="newton" if ds > 0.02 else "auto")
-            path.append((s_try, st["status"], st["iterations"]))
-            if st["success"]:
-                last = st
-                fun, H, s = f2, H2, s_try
-                ds = min(1.0, ds * (1.6 if st["iterations"] <= 6 else 1.0))
-                if s < 1.0 - 1e-12:
-                    fun, H, last, mesh = self._adapt_on_path(th, fun, H, last)
-            else:
-                ds *= 0.5
-                if ds < 1.0 / 1024:
-                    return None, None, {"status": "step too small", "path": path, "reached": s}, path
-        if s < 1.0 - 1e-12:
-            return None, None, {"status": f"too many steps (max {max_steps})", "path": path,
-                                "reached": s}, path
-        return fun, H, {"status": "ok", "path": path, "last": last}, path
+        def adapt(state, s):
+            if s >= 1.0 - 1e-12:
+                return state
+            f, H, st, _ = self._adapt_on_path(path(s), state[0], float(state[1][0]), state[2])
+            return f, np.array([H]), st
+
+        walk = follow(path, (sol_from.fun, np.array([sol_from.H]), None), step,
+                      StepControl(first=1.0, grow=1.6, easy_iterations=6, min_step=1.0 / 1024,
+                                  max_steps=max_steps),
+                      after_step=adapt, deadline=self._deadline)
+        record = walk.record
+        if walk.status == "time limit":
+            return None, None, {"status": f"time limit ({self.numerics.time_limit_s:g} s) reached",
+                                "path": record, "reached": walk.reached}, record
+        if walk.status == "step too small":
+            return None, None, {"status": "step too small", "path": record, "reached": walk.reached}, record
+        if not walk.ok:
+            return None, None, {"status": f"too many steps (max {max_steps})", "path": record,
+                                "reached": walk.reached}, record
+        fun, p, last = walk.state
+        return fun, float(p[0]), {"status": "ok", "path": record, "last": last}, record
 
     # ------------------------------------------------------------------
     def anchor_candidates(self, theta):
@@ -691,7 +547,7 @@ class InclineSolver:
             if self._deadline is not None and time.perf_counter() > self._deadline:
                 tried.append("skipped: time limit reached")
                 break
-            split = halved_mesh(fun.mesh)
+            split = halved(fun.mesh)
             f2, H2, st2 = self.solve_on_mesh(theta, split, fun, H, method="newton")
             tried.append(f"{2 * fun.N} intervals: {st2['status']}")
             if not st2["success"]:

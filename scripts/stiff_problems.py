@@ -1,6 +1,6 @@
 """The generic collocation driver on classical singularly perturbed BVPs with exact solutions.
 
-For every problem of ``kinetic_bvp.stiff.PROBLEMS`` (Cash's bvpT2, T6, T9, T20, T21) and every
+For every problem of ``kinetic_bvp.bvp.problems.PROBLEMS`` (Cash's bvpT2, T6, T9, T20, T21) and every
 eps, solve with ``solve_generic`` by continuation from the problem's eps_start, then compare the
 error against the exact solution with the solver's own estimate.  Prints a markdown table and
 writes a CSV.
@@ -27,8 +27,10 @@ from pathlib import Path
 
 import numpy as np  # noqa: E402
 
-from kinetic_bvp.collocation import MeshFunction, mesh_nodes  # noqa: E402
-from kinetic_bvp.stiff import BURGERS_SHOCK, PROBLEMS, Workspace, scaled_error  # noqa: E402
+from kinetic_bvp.bvp.mesh import MeshFunction, mesh_nodes  # noqa: E402
+from kinetic_bvp.bvp.error import scaled_error  # noqa: E402
+from kinetic_bvp.bvp.newton import Workspace  # noqa: E402
+from kinetic_bvp.bvp.problems import BURGERS_SHOCK, PROBLEMS  # noqa: E402
 
 COLUMNS = ["problem", "cash", "kind", "eps", "tol", "scheme", "degree", "status", "intervals",
            "true_max_error", "estimated_error", "ratio", "algebraic_error", "inverse_jacobian_norm",

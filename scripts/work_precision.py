@@ -45,7 +45,7 @@ import numpy as np
 
 from kinetic_bvp import incline as inc
 from kinetic_bvp import model as mdl
-from kinetic_bvp.collocation import MeshFunction
+from kinetic_bvp.bvp.mesh import MeshFunction
 from kinetic_bvp.solver import InclineSolver, Numerics
 from kinetic_bvp.solution import Solution
 
@@ -132,7 +132,7 @@ def build_references(base: InclineSolver, rows):
             th = theta_of(incl, hold)
             # degree 6 from 100 intervals fitted to the default solution's defect, halved twice:
             # coarse enough that round-off (which grows like 1/h) stays below the change
-            from kinetic_bvp.collocation import equidistribute
+            from kinetic_bvp.bvp.mesh import equidistribute
             err, _ = base.defect_per_interval(sol.fun, sol.H, th, sol.stats["x_scale"])
             mesh = equidistribute(sol.fun.mesh, err, 7, 100)
             fun, H = sol.fun, sol.H
@@ -160,7 +160,7 @@ def build_references(base: InclineSolver, rows):
 # ---------------------------------------------------------------------------
 def study_meshes(ref_case, base, degree, Ns):
     """Meshes of N intervals equidistributing the default solution's defect (order degree + 1)."""
-    from kinetic_bvp.collocation import equidistribute
+    from kinetic_bvp.bvp.mesh import equidistribute
     sol = ref_case.sol
     err, _ = base.defect_per_interval(sol.fun, sol.H, sol.theta, sol.stats["x_scale"])
     return {N: equidistribute(sol.fun.mesh, err, degree + 1, N) for N in Ns}
@@ -236,7 +236,7 @@ def _line(r):
 def run_baseline(base, refs, neighbours, rows, tols, repeats, cold_cases):
     from kinetic_bvp import baseline as bl
     from kinetic_bvp import guess as gs
-    from kinetic_bvp.collocation import mesh_nodes
+    from kinetic_bvp.bvp.mesh import mesh_nodes
     from kinetic_bvp.solver import graded_mesh
     for (incl, hold), ref in refs.items():
         th = theta_of(incl, hold)

@@ -19,7 +19,7 @@ import pytest
 
 from kinetic_bvp import baseline as bl
 from kinetic_bvp import model as mdl
-from kinetic_bvp.collocation import MeshFunction
+from kinetic_bvp.bvp.mesh import MeshFunction
 from kinetic_bvp.incline import theta_vector
 from kinetic_bvp.solution import Solution
 from kinetic_bvp.solver import InclineSolver, Numerics

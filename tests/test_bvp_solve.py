@@ -4,7 +4,7 @@ itself, and each input error it must name.
 Every expected value here has an independent source: a closed form (Bratu, the Sturm-Liouville
 eigenvalue 2 pi, the periodic forced oscillator, the Lane-Emden n = 5 solution), or
 scipy.integrate.solve_bvp on the same problem.  The error measure is the one ``tol`` bounds:
-max_j |y_h,j - y_j| / (1 + max |y_j|) (the module docstring of kinetic_bvp.stiff).
+max_j |y_h,j - y_j| / (1 + max |y_j|) (the docstring of kinetic_bvp.bvp.driver).
 """
 import math
 
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from kinetic_bvp.bvp import STATUS_MESSAGES, BVPResult, solve_bvp
-from kinetic_bvp.stiff import PROBLEMS
+from kinetic_bvp.bvp.problems import PROBLEMS
 
 
 def scaled_error(res, exact, a, b, m=401):
@@ -350,7 +350,7 @@ def test_a_defaulted_extra_argument_of_fun_is_not_counted():
 def test_defaults_are_scipys_and_the_drivers():
     import inspect
     scipy_bvp = pytest.importorskip("scipy.integrate").solve_bvp
-    from kinetic_bvp.stiff import solve_generic
+    from kinetic_bvp.bvp.driver import solve_generic
     ours = inspect.signature(solve_bvp).parameters
     theirs = inspect.signature(scipy_bvp).parameters
     for name in ("tol", "max_nodes", "verbose", "bc_tol", "p", "S"):
@@ -382,7 +382,7 @@ def test_an_unsolvable_start_is_status_2_with_the_guess_returned():
 
 
 def test_supersensitive_shock_is_status_5_or_2_not_success():
-    from kinetic_bvp.stiff import BURGERS_SHOCK
+    from kinetic_bvp.bvp.problems import BURGERS_SHOCK
     fun, bc = BURGERS_SHOCK.scipy_form()
     x = np.linspace(-1, 1, 33)
     res = solve_bvp(fun, bc, x, BURGERS_SHOCK.guess((x + 1) / 2, 0.1)[:2], tol=1e-6, theta=[0.05], max_nodes=20001,
@@ -394,9 +394,9 @@ def test_supersensitive_shock_is_status_5_or_2_not_success():
 
 @pytest.mark.parametrize("generic, ours", [(1, 1), (2, 2), (3, 6), (4, 4), (5, 5)])
 def test_driver_statuses_map_to_the_documented_ones(monkeypatch, generic, ours):
-    # the driver's statuses (kinetic_bvp.stiff) against this entry point's table (docs/bvp.md)
+    # the driver's statuses (kinetic_bvp.bvp.driver) against this entry point's table (docs/bvp.md)
     import kinetic_bvp.bvp.solve as sv
-    from kinetic_bvp.stiff import GenericResult
+    from kinetic_bvp.bvp.result import GenericResult
 
     def fake(bvp, guess, tol, theta, **kw):
         return GenericResult(status=generic, message=f"driver status {generic}", fun=None, p=np.zeros(0),

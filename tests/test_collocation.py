@@ -4,7 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from kinetic_bvp.collocation import BVP, Collocation, MeshFunction, collocation_matrices
+from kinetic_bvp.bvp.collocation import Collocation, collocation_matrices
+
+from kinetic_bvp.bvp.mesh import MeshFunction
+
+from kinetic_bvp.bvp.problem import BVP
 
 
 def eigen_bvp():
@@ -22,15 +26,15 @@ def solve(col, N, method="newton"):
     tn = MeshFunction(mesh, col.tau, np.zeros((2, N * (col.K + 1))), np.zeros(2)).nodes()
     X = np.vstack([np.sin(3 * tn) / 3, np.cos(3 * tn)])      # a rough start
     xs, ps = np.array([1.0, 1.0]), np.array([10.0])
-    w0 = col.pack(X[:, :-1], X[:, -1], [9.0], xs, ps)
+    w0 = col.encode(X, [9.0], xs, ps)
     P = col.parameters([0.0], h, xs, ps)
     if method == "newton":
         w = np.array(col.solver("newton")(w0, P)).ravel()
     else:
         lb, ub = col.bounds(xs, ps)
         w = np.array(col.solver("ipopt")(x0=w0, p=P, lbg=0, ubg=0, lbx=lb, ubx=ub)["x"]).ravel()
-    Z, xe, p = col.unpack(w, xs, ps)
-    return MeshFunction(mesh, col.tau, Z, xe), p[0]
+    fun, p = col.decode(w, mesh, xs, ps)
+    return fun, p[0]
 
 
 def growth_bvp():
@@ -44,10 +48,10 @@ def solve_growth(scheme, K, N):
     mesh = np.linspace(0, 1, N + 1)
     tn = MeshFunction(mesh, col.tau, np.zeros((1, N * (K + 1))), np.zeros(1)).nodes()
     X = (1 + 6.4 * tn)[None, :]
-    w0 = col.pack(X[:, :-1], X[:, -1], [1.5], np.ones(1), np.ones(1))
+    w0 = col.encode(X, [1.5], np.ones(1), np.ones(1))
     w = np.array(col.solver("newton")(w0, col.parameters([0.0], np.diff(mesh), [1.0], [1.0]))).ravel()
-    Z, xe, p = col.unpack(w, np.ones(1), np.ones(1))
-    return MeshFunction(mesh, col.tau, Z, xe), p[0]
+    fun, p = col.decode(w, mesh, np.ones(1), np.ones(1))
+    return fun, p[0]
 
 
 @pytest.mark.parametrize("scheme,K,order", [("radau", 1, 1), ("radau", 2, 3), ("radau", 3, 5),

@@ -12,7 +12,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from kinetic_bvp.collocation import BVP, Collocation
+from kinetic_bvp.bvp.collocation import Collocation
+
+from kinetic_bvp.bvp.problem import BVP
 
 NX, N, K = 2, 3, 2
 
@@ -43,7 +45,7 @@ def test_the_formulation_is_what_was_asked_for(col):
 def test_column_labels_name_what_pack_puts_there(col):
     Z = np.array([[_code(q, i, r) for i in range(N) for r in range(K + 1)] for q in range(NX)])
     x_end = np.array([-1.0, -2.0])
-    w = col.pack(Z, x_end, [-99.0], np.ones(NX), np.ones(1))
+    w = col.encode(np.hstack([Z, x_end[:, None]]), [-99.0], np.ones(NX), np.ones(1))
     labels = col.column_labels()
     assert len(labels) == len(w) == col.n_w
     names = ["a", "b"]
@@ -100,7 +102,7 @@ def test_equidistribute_gives_n_intervals_of_equal_error_share():
     """The documented rule: density err_i^(1/order)/h_i, floored at 0.05 of its h-weighted mean;
     the new mesh has exactly n_intervals intervals, the same ends, and every new interval holds
     1/n of the integral of the density (computed here as a piecewise-linear distribution)."""
-    from kinetic_bvp.collocation import equidistribute
+    from kinetic_bvp.bvp.mesh import equidistribute
     rng = np.random.default_rng(4)
     mesh = np.concatenate([[0.0], np.sort(rng.uniform(0, 1, 11)), [1.0]])
     err = 10.0 ** rng.uniform(-12, -2, len(mesh) - 1)

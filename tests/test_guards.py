@@ -24,7 +24,7 @@ import pytest
 
 from kinetic_bvp import incline as inc
 from kinetic_bvp import solve_case
-from kinetic_bvp.collocation import MeshFunction
+from kinetic_bvp.bvp.mesh import MeshFunction
 from kinetic_bvp.solution import Solution
 from kinetic_bvp.solver import Numerics
 

@@ -29,7 +29,7 @@ from kinetic_bvp import incline as inc  # noqa: E402
 from kinetic_bvp import jacobian as jc  # noqa: E402
 from kinetic_bvp import model as mdl  # noqa: E402
 from kinetic_bvp import runner  # noqa: E402
-from kinetic_bvp.collocation import mesh_nodes  # noqa: E402
+from kinetic_bvp.bvp.mesh import mesh_nodes  # noqa: E402
 from kinetic_bvp.solution import Solution  # noqa: E402
 from kinetic_bvp.solver import graded_mesh  # noqa: E402
 
@@ -202,7 +202,7 @@ def test_report_at_the_solution_sizes_and_structure(rep, sol, case):
     assert rep["border_nnz"] == np.count_nonzero(J.toarray()[:, -1])
     assert rep["full_structural_rank"] is True
     P = col.parameters(sol.theta, np.diff(sol.fun.mesh), sol.stats["x_scale"], [sol.H])
-    w = col.pack(sol.fun.Z, sol.fun.x_end, [sol.H], sol.stats["x_scale"], [sol.H])
+    w = col.encode(sol.fun.node_values(), [sol.H], sol.stats["x_scale"], [sol.H])
     assert rep["residual_max"] == pytest.approx(np.max(np.abs(np.array(col.g_fun(w, P)))), rel=1e-12)
     assert 0.0 <= rep["ad_vs_fd"]["time_s"] <= rep["time_s"] < 60.0
 
@@ -212,7 +212,7 @@ def test_report_ad_vs_fd_is_the_documented_measure(rep, sol):
     col, J = rep["_col"], rep["matrix"]
     xs = sol.stats["x_scale"]
     P = col.parameters(sol.theta, np.diff(sol.fun.mesh), xs, [sol.H])
-    w = col.pack(sol.fun.Z, sol.fun.x_end, [sol.H], xs, [sol.H])
+    w = col.encode(sol.fun.node_values(), [sol.H], xs, [sol.H])
     Jfd = jc.fd_jacobian(lambda x: np.array(col.g_fun(x, P)).ravel(), w, J).toarray()
     Ja = J.toarray()
     mask = Ja != 0
@@ -297,7 +297,7 @@ def test_report_at_the_guess_uses_the_solvers_cold_start(case, solver):
     X, H0 = build(mesh_nodes(mesh, col.tau))
     X = inc.to_solver(X, solver.options, nm.transformed)
     xs = st["x_scale"]
-    w = col.pack(X[:, :-1], X[:, -1], [H0], xs, [H0])
+    w = col.encode(X, [H0], xs, [H0])
     J = np.array(col.jacobian_function()(w, col.parameters(th, np.diff(mesh), xs, [H0])))
     assert rep["intervals"] == nm.intervals and rep["at"] == "guess" and "solution" not in rep
     assert np.allclose(rep["matrix"].toarray(), J, rtol=1e-12, atol=0)

@@ -19,7 +19,7 @@ from scipy.integrate import quad
 from kinetic_bvp import incline as inc
 from kinetic_bvp import model as mdl
 from kinetic_bvp import sensitivity as sens
-from kinetic_bvp.collocation import MeshFunction
+from kinetic_bvp.bvp.mesh import MeshFunction
 from kinetic_bvp.constitutive import effective_restitution
 from kinetic_bvp.solver import InclineSolver
 
@@ -67,7 +67,7 @@ def _w(col, third_state):
     tn = np.append((MESH[:-1, None] + np.diff(MESH)[:, None] * col.tau[None, :]).ravel(), 1.0)
     X = np.vstack([np.full_like(tn, 11.0), u_exact(tn), third_state(tn), np.full_like(tn, -13.0),
                    np.full_like(tn, 17.0), np.full_like(tn, 19.0)])
-    return col.pack(X[:, :-1], X[:, -1], [H_PHYS], XS, np.array([H_SCALE]))
+    return col.encode(X, [H_PHYS], XS, np.array([H_SCALE]))
 
 
 def _evaluate(col, w, transformed):

@@ -20,6 +20,11 @@ from kinetic_bvp import guess as gs
 from kinetic_bvp import incline as inc
 from kinetic_bvp import model as mdl
 from kinetic_bvp import solver as solver_mod
+from kinetic_bvp.bvp import continuation as bvp_continuation
+from kinetic_bvp.bvp import driver as bvp_driver
+from kinetic_bvp.bvp import error as bvp_error
+from kinetic_bvp.bvp import mesh as bvp_mesh
+from kinetic_bvp.bvp import newton as bvp_newton
 from kinetic_bvp.solver import InclineSolver, Numerics
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,7 +53,8 @@ def set_numerics(monkeypatch, sv, **kw):
 
 
 class Clock:
-    """A fake time.perf_counter for kinetic_bvp.solver: time moves only when a test moves it."""
+    """A fake time.perf_counter for kinetic_bvp.solver and the generic core's loops (newton,
+    driver, continuation): time moves only when a test moves it."""
 
     def __init__(self, t=1000.0):
         self.t = t
@@ -60,7 +66,8 @@ class Clock:
 @pytest.fixture
 def clock(monkeypatch):
     c = Clock()
-    monkeypatch.setattr(solver_mod, "time", types.SimpleNamespace(perf_counter=c))
+    for mod in (solver_mod, bvp_newton, bvp_driver, bvp_continuation):
+        monkeypatch.setattr(mod, "time", types.SimpleNamespace(perf_counter=c))
     return c
 
 
@@ -154,16 +161,16 @@ def test_path_point_is_linear_but_geometric_in_the_holdup():
 def test_graded_mesh_is_the_documented_blend():
     # (1 - a) s + a (1 - cos(pi s))/2 with (1 - cos x)/2 = sin^2(x/2)
     for n, a in ((4, 0.5), (7, 0.0), (5, 1.0), (6, 0.3)):
-        m = solver_mod.graded_mesh(n, a)
+        m = bvp_mesh.graded_mesh(n, a)
         s = np.arange(n + 1) / n
         assert len(m) == n + 1 and m[0] == 0.0 and m[-1] == pytest.approx(1.0, abs=1e-15)
         assert np.allclose(m, (1 - a) * s + a * np.sin(np.pi * s / 2) ** 2, rtol=0, atol=1e-15)
-    assert solver_mod.graded_mesh(4, 0.5)[2] == pytest.approx(0.5, abs=1e-15)   # symmetric
+    assert bvp_mesh.graded_mesh(4, 0.5)[2] == pytest.approx(0.5, abs=1e-15)   # symmetric
 
 
 def test_halved_mesh_splits_every_interval():
     m = np.array([0.0, 0.1, 0.5, 1.0])
-    assert np.allclose(solver_mod.halved_mesh(m), [0.0, 0.05, 0.1, 0.3, 0.5, 0.75, 1.0])
+    assert np.allclose(bvp_mesh.halved(m), [0.0, 0.05, 0.1, 0.3, 0.5, 0.75, 1.0])
 
 
 def test_a_fresh_solver_has_no_deadline_and_caches_its_builds():
@@ -245,6 +252,11 @@ class FakeCol:
     def g_fun(self, w, P):
         return self.g if np.all(np.isfinite(w)) else np.full(self.n_g, np.nan)
 
+    def jacobian_function(self):
+        """dg/dw = 0: the row-wise rounding floor 10 eps |J| |w| is 0, so only the documented
+        floor 10 eps max_j sum_r |C_rj| / min h is tested here."""
+        return lambda w, P: __import__("casadi").DM(self.n_g, len(w))
+
 
 LB, UB = np.zeros(3), np.ones(3)
 INSIDE = np.array([0.2, 0.5, 0.9])
@@ -253,7 +265,7 @@ INSIDE = np.array([0.2, 0.5, 0.9])
 def run_newton(sv, g, w=INSIDE, rst=None, h_min=0.1, exc=None):
     rst = rst if rst is not None else {"success": True, "return_status": "success", "iter_count": 4}
     col = FakeCol(g, h_min, FakeRoot(w, rst, exc))
-    return sv._run("newton", col, np.full(3, 0.5), col.P, LB, UB), col
+    return sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB), col
 
 
 def floor(h_min):
@@ -309,9 +321,9 @@ def test_newton_exception_reports_the_last_line_of_the_error(sv):
 def test_ipopt_is_not_started_without_time_left(sv, clock):
     sv._deadline = clock.t + 0.05                  # budget 0: less than 0.1 s left
     col = FakeCol([0.0], rf=None)
-    w, g, ok, status, iters = sv._run("ipopt", col, np.full(3, 0.5), col.P, LB, UB)
+    w, g, ok, status, iters = sv.workspace._run("ipopt", col, np.full(3, 0.5), col.P, LB, UB)
     assert col.calls == [] and not ok and iters == 0
-    assert status == "time limit (numerics.time_limit_s) reached before IPOPT could start"
+    assert status == "time limit reached before IPOPT could start"
     assert np.all(np.isnan(w)) and np.all(np.isnan(g)) and len(g) == col.n_g
 
 
@@ -327,7 +339,7 @@ def test_ipopt_gets_equality_constraints_and_the_budget(sv, clock):
         def stats(self):
             return {"success": True, "return_status": "Solve_Succeeded", "iter_count": 9}
     col = FakeCol([0.0, 0.0], rf=Ipopt())
-    w, g, ok, status, iters = sv._run("ipopt", col, np.full(3, 0.5), col.P, LB, UB)
+    w, g, ok, status, iters = sv.workspace._run("ipopt", col, np.full(3, 0.5), col.P, LB, UB)
     assert (ok, status, iters) == (True, "Solve_Succeeded", 9)
     assert seen["lbg"] == 0 and seen["ubg"] == 0 and seen["lbx"] is LB and seen["ubx"] is UB
     assert col.calls[0][1]["ipopt.max_wall_time"] == pytest.approx(_ladder_below(5.0))
@@ -346,7 +358,8 @@ class Scripted:
         self.iterations = iterations
         monkeypatch.setattr(sv, "solve_on_mesh", self.solve_on_mesh)
         monkeypatch.setattr(sv, "defect_per_interval", self.defect_per_interval)
-        monkeypatch.setattr(solver_mod, "equidistribute", self.equidistribute)
+        monkeypatch.setattr(solver_mod, "equidistribute", self.equidistribute)      # _adapt_on_path
+        monkeypatch.setattr(bvp_error, "equidistribute", self.equidistribute)       # DefectControl
 
     def solve_on_mesh(self, theta, mesh, start, H0, method="auto"):
         i = len(self.solves)
@@ -377,7 +390,7 @@ def test_refinement_redistributes_twice_per_size_then_doubles(sv, monkeypatch):
     fun, H, st = sv._attempt(theta(22, 3), FakeFun(uniform(8)), 2.0)
     assert sc.sizes() == [8, 8, 8, 16, 16, 32, 32]
     assert sc.redistributions == [(8, 8), (8, 8), (8, 16), (16, 16), (16, 32), (32, 32)]
-    assert np.allclose(sc.solves[0][1], solver_mod.graded_mesh(8, 0.5))   # mesh=None: the graded mesh
+    assert np.allclose(sc.solves[0][1], bvp_mesh.graded_mesh(8, 0.5))   # mesh=None: the graded mesh
     assert [h[0] for h in st["history"]] == sc.sizes()
     assert st["iterations_total"] == sum(s[3] for s in sc.solves) == 3 + 4 + 5 + 6 + 7 + 8 + 9
     assert st["solve_time_total"] == pytest.approx(0.25 * (1 + 2 + 3 + 4 + 5 + 6 + 7))
@@ -416,7 +429,7 @@ def test_refinement_halves_the_mesh_when_a_jump_fails(sv, monkeypatch):
     start_mesh = uniform(10) ** 2
     fun, H, st = sv._attempt(theta(22, 3), FakeFun(start_mesh), 2.0, mesh=start_mesh)
     assert sc.sizes() == [10, 10, 20, 20, 20]
-    assert np.allclose(sc.solves[2][1], solver_mod.halved_mesh(start_mesh))
+    assert np.allclose(sc.solves[2][1], bvp_mesh.halved(start_mesh))
     assert [h[2] for h in st["history"]] == ["success", "Maximum_Iterations_Exceeded", "success",
                                               "success", "success"]
     assert st["iterations_total"] == 3 + 4 + 5 + 6 + 7
@@ -827,7 +840,7 @@ def test_unverified_solution_is_resolved_on_halved_meshes(sv, monkeypatch):
           "continuation_steps": 1, "continuation_path": path}
     sol = sv._refine_unverified(theta(22, 3), sol0, st)
     assert sc.sizes() == [20, 40] and [s[2] for s in sc.solves] == ["newton", "newton"]
-    assert np.allclose(sc.solves[0][1], solver_mod.halved_mesh(sol0.fun.mesh))
+    assert np.allclose(sc.solves[0][1], bvp_mesh.halved(sol0.fun.mesh))
     assert sol.converged and sol.fun.N == 40
     assert sol.stats["iterations_total"] == 7 + 4 + 5
     assert sol.stats["history"] == [(10, "newton", "success", 7), (20, "newton", "success", 4),
@@ -956,7 +969,7 @@ def small():
 
 def test_a_start_on_another_mesh_is_interpolated(small):
     s, th, fun, H = small
-    fine = solver_mod.halved_mesh(fun.mesh)
+    fine = bvp_mesh.halved(fun.mesh)
     f2, H2, st = s.solve_on_mesh(th, fine, fun, H, method="newton")
     assert st["success"] and f2.N == 32 and np.array_equal(f2.mesh, fine)
     assert abs(H2 - H) < 1e-3 * H                 # the same depth to the discretisation error

@@ -1,8 +1,8 @@
-"""The generic collocation driver (kinetic_bvp.stiff) on singularly perturbed problems of Cash's
+"""The generic collocation driver (kinetic_bvp.bvp.driver) on singularly perturbed problems of Cash's
 BVP test set with exact solutions: the error against the exact solution is below the requested
 tolerance, and the solver's own estimate brackets it.
 
-Error measure (module docstring of kinetic_bvp.stiff): per mesh interval and state,
+Error measure (docstring of kinetic_bvp.bvp.driver): per mesh interval and state,
 max |y_h - y| / (1 + max |y|), at 9 points of every interval, all states; the largest of these.
 The bracket: the estimate is |y_h - y_h/2| * 16/15 (K = 3) for the returned coarse solution y_h;
 if the halved-mesh solution's error is 1/16 of y_h's (the asymptotic rate 2^(K+1)), est/true lies
@@ -14,9 +14,11 @@ import math
 import numpy as np
 import pytest
 
-from kinetic_bvp.collocation import BVP
-from kinetic_bvp.stiff import (BURGERS_SHOCK, PROBLEMS, GenericResult, limit_ratio, monitor,
-                               solve_generic)
+from kinetic_bvp.bvp.problem import BVP
+from kinetic_bvp.bvp.driver import solve_generic
+from kinetic_bvp.bvp.mesh import limit_ratio, monitor
+from kinetic_bvp.bvp.problems import BURGERS_SHOCK, PROBLEMS
+from kinetic_bvp.bvp.result import GenericResult
 
 TOL = 1e-6
 EPS = (1e-2, 1e-3, 1e-4)

@@ -1,4 +1,4 @@
-"""The parts of kinetic_bvp.stiff one by one: the documented formulas of the error estimate and the
+"""The parts of the generic core (kinetic_bvp.bvp: mesh, error, newton, driver) one by one: the documented formulas of the error estimate and the
 mesh selection checked on small inputs against a hand computation (the formula of the module
 docstring typed again here), the Cash problems' exact solutions against their ODE and boundary
 values at large eps as well, the bookkeeping of one collocation solve, and statuses and verbose
@@ -18,11 +18,19 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from kinetic_bvp import stiff as S
-from kinetic_bvp.collocation import BVP, MeshFunction, collocation_matrices, mesh_nodes
-from kinetic_bvp.stiff import (BURGERS_SHOCK, PROBLEMS, GenericResult, Workspace, halved, limit_ratio,
-                               monitor, predicted_intervals, richardson_estimate, sample_points,
-                               scaled_error, select_mesh, solve_generic)
+from kinetic_bvp.bvp import driver as S
+from kinetic_bvp.bvp import problems as PR
+from kinetic_bvp.bvp.continuation import Path
+from kinetic_bvp.bvp.newton import SolvePolicy
+from kinetic_bvp.bvp.collocation import collocation_matrices
+from kinetic_bvp.bvp.mesh import MeshFunction, mesh_nodes
+from kinetic_bvp.bvp.problem import BVP
+from kinetic_bvp.bvp.driver import solve_generic
+from kinetic_bvp.bvp.error import richardson_estimate, scaled_error
+from kinetic_bvp.bvp.mesh import halved, limit_ratio, monitor, predicted_intervals, sample_points, select_mesh
+from kinetic_bvp.bvp.newton import Workspace
+from kinetic_bvp.bvp.problems import BURGERS_SHOCK, PROBLEMS
+from kinetic_bvp.bvp.result import GenericResult
 
 TAU3 = collocation_matrices(3, "legendre")[0]
 
@@ -187,14 +195,15 @@ def test_start_from_a_callable_is_a_uniform_mesh():
 
 
 def test_path_geometric_or_linear():
-    at, span = S._path([0.1, -1.0, 0.0, 2.0], [1e-4, 1.0, 3.0, 2.0])
+    at = Path([0.1, -1.0, 0.0, 2.0], [1e-4, 1.0, 3.0, 2.0])
+    span = at.span
     np.testing.assert_allclose(at(0.0), [0.1, -1.0, 0.0, 2.0], rtol=1e-14)
     np.testing.assert_allclose(at(1.0), [1e-4, 1.0, 3.0, 2.0], rtol=1e-14)
     # geometric for a same-sign component: the midpoint is the geometric mean; linear otherwise
     np.testing.assert_allclose(at(0.5), [math.sqrt(0.1 * 1e-4), 0.0, 1.5, 2.0], rtol=1e-12)
     np.testing.assert_allclose(at(1.0 / 3.0)[0], 1e-2, rtol=1e-12)
     assert span == pytest.approx(math.log(1000.0), rel=1e-14)
-    assert S._path([-1.0], [1.0])[1] == 0.0
+    assert Path([-1.0], [1.0]).span == 0.0
 
 
 # ---------------------------------------------------------------------------
@@ -211,7 +220,7 @@ LINE = _line_bvp()
 
 def test_start_values_are_taken_as_given():
     # newton_max_iter = 0 returns the starting point: what solve_on_mesh built from ``start``
-    ws = Workspace(LINE, newton_max_iter=0)
+    ws = Workspace(LINE, policy=SolvePolicy(newton_max_iter=0))
     start = mesh_function((lambda t: t ** 2 - 0.5 * t, lambda t: 0.75 - t), [0.0, 0.3, 0.5, 1.0])
     t0 = time.perf_counter()
     f, p, info = ws.solve_on_mesh([1.0], start.mesh, start, [], method="newton")
@@ -221,7 +230,7 @@ def test_start_values_are_taken_as_given():
     assert not info["success"]
     # the solver's own reason, in the status and the attempts list
     assert "max_iter" in info["status"]
-    assert info["attempts"] == [f"newton: {info['status']} (0 iterations)"]
+    assert [a[:3] for a in info["attempts"]] == [("newton", info["status"], 0)]
     assert 0.0 <= info["wall_time_s"] <= elapsed
     # another mesh of the same N: the start is interpolated there, and the end value is x(1)
     other = np.array([0.0, 0.2, 0.7, 1.0])
@@ -238,7 +247,7 @@ def test_worst_residual_is_located():
     bvp = BVP(n_x=2, n_p=0, n_theta=1,
               f=lambda x, p, th: [1000.0 * ca.exp(-((x[1] - ts) / 0.01) ** 2), 1.0],
               bc_a=lambda x, p, th: [x[1]], bc_b=lambda x, p, th: [x[0]])
-    ws = Workspace(bvp, newton_max_iter=0)
+    ws = Workspace(bvp, policy=SolvePolicy(newton_max_iter=0))
     start = mesh_function((lambda t: 0 * t, lambda t: t), np.linspace(0, 1, 5))
     f, p, info = ws.solve_on_mesh([0.0], start.mesh, start, [], method="newton")
     assert "collocation row" in info["worst"] and "interval 2," in info["worst"], info["worst"]
@@ -249,15 +258,15 @@ def test_worst_residual_is_located():
 def test_method_choice_and_ipopt():
     start = mesh_function((lambda t: 0 * t, lambda t: 0 * t), np.linspace(0, 1, 5))
     # Newton fails (no iterations allowed): "auto" goes on to IPOPT up to ipopt_max_intervals ...
-    ws = Workspace(LINE, newton_max_iter=0, ipopt_max_intervals=4)
+    ws = Workspace(LINE, policy=SolvePolicy(newton_max_iter=0, ipopt_max_intervals=4))
     f, p, info = ws.solve_on_mesh([0.0], start.mesh, start, [])
-    assert [a.split(":")[0] for a in info["attempts"]] == ["newton", "ipopt"]
+    assert [a[0] for a in info["attempts"]] == ["newton", "ipopt"]
     assert info["success"] and info["method"] == "ipopt"
     np.testing.assert_allclose(f(np.array([0.25, 0.5])), [[0.25, 0.5], [1.0, 1.0]], atol=1e-8)
     # ... and not beyond it
-    ws = Workspace(LINE, newton_max_iter=0, ipopt_max_intervals=3)
+    ws = Workspace(LINE, policy=SolvePolicy(newton_max_iter=0, ipopt_max_intervals=3))
     f, p, info = ws.solve_on_mesh([0.0], start.mesh, start, [])
-    assert [a.split(":")[0] for a in info["attempts"]] == ["newton"] and not info["success"]
+    assert [a[0] for a in info["attempts"]] == ["newton"] and not info["success"]
     # an explicit method="ipopt" is used whatever N
     f, p, info = ws.solve_on_mesh([0.0], start.mesh, start, [], method="ipopt")
     assert info["method"] == "ipopt" and info["success"]
@@ -269,14 +278,14 @@ def test_residual_acceptance():
     bvp = BVP(n_x=2, n_p=0, n_theta=1, f=lambda x, p, th: [x[1], 0.0 * th[0]],
               bc_a=lambda x, p, th: [x[0]], bc_b=lambda x, p, th: [x[0]])
     zero = mesh_function((lambda t: 0 * t, lambda t: 0 * t), np.linspace(0, 1, 5))
-    f, p, info = Workspace(bvp, newton_tol=0.0).solve_on_mesh([0.0], zero.mesh, zero, [], method="newton")
+    f, p, info = Workspace(bvp, policy=SolvePolicy(newton_tol=0.0)).solve_on_mesh([0.0], zero.mesh, zero, [], method="newton")
     assert info["success"] and info["residual"] == 0.0
     # IPOPT's success is accepted when the residual is within 10 max(ipopt_tol, newton_tol): with
     # ipopt_tol = 10 IPOPT stops at once at the constant start y = 0.5 (residual |0.5 - 5| = 4.5 <= 10)
     bvp5 = BVP(n_x=2, n_p=0, n_theta=1, f=lambda x, p, th: [x[1], -x[0] ** 3],
                bc_a=lambda x, p, th: [x[0] - 0.5], bc_b=lambda x, p, th: [x[0] - 5.0])
     half = mesh_function((lambda t: 0 * t + 0.5, lambda t: 0 * t), np.linspace(0, 1, 5))
-    f, p, info = Workspace(bvp5, ipopt_tol=10.0).solve_on_mesh([0.0], half.mesh, half, [], method="ipopt")
+    f, p, info = Workspace(bvp5, policy=SolvePolicy(ipopt_tol=10.0)).solve_on_mesh([0.0], half.mesh, half, [], method="ipopt")
     assert info["success"] and 1.0 < info["residual"] <= 10.0, info
 
 
@@ -422,8 +431,8 @@ def test_exact_solutions_at_large_eps(pb, eps):
 
 def test_sech2_closed_form():
     u = np.array([-30.0, -2.0, -0.3, 0.0, 0.7, 5.0])
-    np.testing.assert_allclose(S._sech2(u), 1.0 / np.cosh(u) ** 2, rtol=1e-13)
-    assert S._sech2(np.array([1e4]))[0] == 0.0                     # no overflow
+    np.testing.assert_allclose(PR._sech2(u), 1.0 / np.cosh(u) ** 2, rtol=1e-13)
+    assert PR._sech2(np.array([1e4]))[0] == 0.0                     # no overflow
 
 
 def test_problem_repr_does_not_change_with_the_cached_bvp():
@@ -459,7 +468,7 @@ def test_worst_residual_in_a_continuity_or_boundary_row_is_located():
     # y'' = 0 from starts whose collocation rows all vanish (x1 piecewise constant, x2 = 0): the one
     # nonzero residual is where the start breaks the equations.  Documented location (solve_on_mesh):
     # a continuity row of interval i at the END of interval i, t = mesh[i+1]; bc_a at t = 0, bc_b at 1
-    ws = Workspace(LINE, newton_max_iter=0)
+    ws = Workspace(LINE, policy=SolvePolicy(newton_max_iter=0))
     mesh = np.array([0.0, 0.2, 0.45, 0.7, 1.0])
     # a jump of 1 at t = 0.45, the end of interval 1 (both boundary conditions hold)
     jump = mesh_function((lambda t: (t > 0.44).astype(float), lambda t: 0 * t), mesh)
@@ -508,14 +517,14 @@ def test_ipopt_status_suffix_only_on_a_claimed_success(monkeypatch, stats, nan, 
     f, p, info = ws.solve_on_mesh([0.0], zero.mesh, zero, [], method="ipopt")
     assert not info["success"]
     assert info["status"] == expected
-    assert info["attempts"] == [f"ipopt: {expected} (3 iterations)"]
+    assert [a[:3] for a in info["attempts"]] == [("ipopt", expected, 3)]
 
 
 def test_ipopt_genuine_success_and_failure_keep_ipopts_status():
     zero = mesh_function((lambda t: 0 * t, lambda t: 0 * t), np.linspace(0, 1, 5))
     f, p, info = Workspace(LINE).solve_on_mesh([0.0], zero.mesh, zero, [], method="ipopt")
     assert info["success"] and info["status"] == "Solve_Succeeded", info
-    f, p, info = Workspace(LINE, ipopt_max_iter=0).solve_on_mesh([0.0], zero.mesh, zero, [], method="ipopt")
+    f, p, info = Workspace(LINE, policy=SolvePolicy(ipopt_max_iter=0)).solve_on_mesh([0.0], zero.mesh, zero, [], method="ipopt")
     assert not info["success"] and info["status"] == "Maximum_Iterations_Exceeded", info
 
 
@@ -557,7 +566,7 @@ def _failing(ws, monkeypatch, fails):
         f, p, info = real(theta, mesh, start, p0, method)
         if fails(np.asarray(theta, float), np.asarray(mesh, float)):
             f = MeshFunction(f.mesh, f.tau, f.Z * math.nan, f.x_end * math.nan)
-            info = dict(info, success=False, status="forced failure", attempts=["newton: forced failure"])
+            info = dict(info, success=False, status="forced failure", attempts=[("newton", "forced failure", 0, 0.0)])
         return f, p, info
     monkeypatch.setattr(ws, "solve_on_mesh", solve_on_mesh)
 

@@ -3,7 +3,7 @@
 :func:`solve_bvp` is the scipy-compatible entry point: the same arguments and result fields as
 ``scipy.integrate.solve_bvp``, with ``fun`` and ``bc`` written once in numpy ufunc style and
 evaluated on CasADi symbols, so the collocation Jacobian is exact and block-banded.  The adaptive
-algorithm is :func:`kinetic_bvp.stiff.solve_generic` (error estimate by Richardson extrapolation
+algorithm is :func:`kinetic_bvp.bvp.driver.solve_generic` (error estimate by Richardson extrapolation
 on a halved mesh plus the algebraic check, de Boor mesh selection, continuation in ``theta``);
 its docstring gives the references.
 

@@ -1,4 +1,4 @@
-"""``solve_bvp``: scipy's interface to the adaptive collocation driver of :mod:`kinetic_bvp.stiff`.
+"""``solve_bvp``: scipy's interface to the adaptive collocation driver of :mod:`kinetic_bvp.bvp.driver`.
 
 The arguments and result fields mean what they mean in ``scipy.integrate.solve_bvp`` [1]_:
 ``fun(x, y[, p])`` and ``bc(ya, yb[, p])``, a starting mesh ``x`` with values ``y``, unknown
@@ -14,7 +14,7 @@ rms_residuals, niter, status, message, success``.  Three things differ, each on 
   satisfies max_j |y_h,j(x) - y_j(x)| / (1 + max |y_j| on the mesh interval) <= tol, sampled on
   every interval, with the estimate from Richardson extrapolation on a halved mesh plus the
   algebraic error of the nonlinear solve (``error_estimate``; algorithm and references in
-  :func:`kinetic_bvp.stiff.solve_generic`).  scipy's ``tol`` bounds the relative residual.
+  :func:`kinetic_bvp.bvp.driver.solve_generic`).  scipy's ``tol`` bounds the relative residual.
 * ``max_nodes`` bounds the number of mesh nodes (intervals + 1); each interval carries a
   collocation polynomial of degree ``degree`` + 1 (default 4, Gauss-Legendre points).
 
@@ -47,70 +47,15 @@ from numbers import Integral, Real
 import casadi as ca
 import numpy as np
 
-from ..collocation import BVP, MeshFunction, collocation_matrices, mesh_nodes
-from ..stiff import GenericResult, Workspace, solve_generic
+from .collocation import collocation_matrices
+from .driver import solve_generic
+from .mesh import MeshFunction, mesh_nodes
+from .newton import Workspace
+from .problem import BVP
+from .result import STATUS_MESSAGES, BVPResult, GenericResult, _Solution
 
-STATUS_MESSAGES = {
-    0: "The algorithm converged to the desired accuracy.",
-    1: "The maximum number of mesh nodes is exceeded.",
-    2: "The collocation system was not solved (Newton, then IPOPT, failed).",
-    3: "The boundary conditions are not satisfied to bc_tol.",
-    4: "The maximum number of mesh refinements is spent before the tolerance is met.",
-    5: "The collocation system is too ill-conditioned for the tolerance.",
-    6: "The continuation in theta stopped before the target.",
-    7: "The tolerance is below the accuracy that rounding errors allow for this problem.",
-}
 _FROM_GENERIC = {0: 0, 1: 1, 2: 2, 3: 6, 4: 4, 5: 5}
 ROUNDOFF_SAFETY = 10.0       # the attainable error is taken as this many times the rounding floor
-
-
-@dataclass
-class BVPResult:
-    """Outcome of :func:`solve_bvp`; the fields scipy's ``solve_bvp`` result has, plus our own.
-
-    ``sol(x, nu=0)``: the solution (``nu=1``: its x-derivative) at ``x``, shape (n, len(x)), or
-    (n,) at a scalar.  ``x``: the final mesh nodes; ``y``, ``yp``: the solution and f there.
-    ``rms_residuals``: per mesh interval, the rms of the relative residual
-    |y_h' - f(x, y_h)| / (1 + |f|) sampled between the collocation points (scipy's measure; for
-    information, ``tol`` bounds ``error_estimate``).  ``niter``: Newton (and IPOPT) iterations of
-    all solves.  ``error_estimate``: estimated error of ``y`` in the measure ``tol`` bounds (NaN when
-    not estimated).  ``theta``: the parameters solved for (the target unless the continuation
-    stopped).  ``generic``: the driver's full result (history, parts of the estimate).
-    """
-
-    sol: object
-    p: np.ndarray | None
-    x: np.ndarray
-    y: np.ndarray
-    yp: np.ndarray
-    rms_residuals: np.ndarray
-    niter: int
-    status: int
-    message: str
-    success: bool
-    error_estimate: float = math.nan
-    theta: np.ndarray | None = None
-    generic: GenericResult | None = field(default=None, repr=False)
-
-    def __getitem__(self, key):          # scipy's result is an OptimizeResult (a dict) too
-        return getattr(self, key)
-
-
-class _Solution:
-    """Callable solution on [a, b]: the collocation polynomial of the state y (not the helpers)."""
-
-    def __init__(self, fun: MeshFunction, a: float, b: float, n: int):
-        self.fun, self.a, self.b, self.n = fun, a, b, n
-
-    def __call__(self, x, nu: int = 0):
-        if nu not in (0, 1):
-            raise ValueError(f"nu = {nu!r}: only the solution (0) and its derivative (1) are available")
-        xa = np.asarray(x, float)
-        t = (np.atleast_1d(xa) - self.a) / (self.b - self.a)
-        v = self.fun(t, derivative=bool(nu))[: self.n]
-        if nu:
-            v = v / (self.b - self.a)
-        return v[:, 0] if xa.ndim == 0 else v
 
 
 # ---------------------------------------------------------------------------

@@ -1,8 +1,7 @@
 """Generic collocation transcription of a two-point boundary-value problem.
 
-Problem (:class:`BVP`): x'(t) = f(x, p, theta) on t in [0, 1], with unknown
-parameters p, known parameters theta, and separated boundary conditions
-bc_a(x(0), p, theta) = 0, bc_b(x(1), p, theta) = 0 (n_x + n_p conditions).
+Problem: :class:`~kinetic_bvp.bvp.problem.BVP`, x'(t) = f(x, p, theta) on t in [0, 1] with
+separated boundary conditions.
 
 Method: piecewise-polynomial collocation (Ascher, Mattheij & Russell,
 *Numerical Solution of BVPs for ODEs*, SIAM 1995, ch. 5).  On each mesh
@@ -26,59 +25,12 @@ state's scale.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
 
-
-@dataclass
-class BVP:
-    """A first-order two-point BVP on t in [0, 1] (see module docstring).
-
-    ``f``, ``bc_a`` and ``bc_b`` take CasADi column vectors (x, p, theta) and
-    return a list or column of expressions.  Names are used in diagnostics.
-    """
-
-    n_x: int
-    n_p: int
-    n_theta: int
-    f: Callable
-    bc_a: Callable
-    bc_b: Callable
-    x_names: Sequence[str] = ()
-    p_names: Sequence[str] = ()
-    eq_names: Sequence[str] = ()
-    bc_a_names: Sequence[str] = ()
-    bc_b_names: Sequence[str] = ()
-    lbx: Sequence[float] | None = None
-    ubx: Sequence[float] | None = None
-    lbp: Sequence[float] | None = None
-    ubp: Sequence[float] | None = None
-    name: str = "bvp"
-    _functions: dict = field(default_factory=dict, repr=False)
-
-    def __post_init__(self):
-        self.x_names = list(self.x_names) or [f"x{i}" for i in range(self.n_x)]
-        self.p_names = list(self.p_names) or [f"p{i}" for i in range(self.n_p)]
-        self.eq_names = list(self.eq_names) or [f"x{i}'" for i in range(self.n_x)]
-        x = ca.SX.sym("x", self.n_x)
-        p = ca.SX.sym("p", self.n_p)
-        th = ca.SX.sym("theta", self.n_theta)
-        out = self.f(x, p, th)
-        fx = out if isinstance(out, ca.SX) else ca.vertcat(*out)
-        ga = ca.vertcat(*self.bc_a(x, p, th))
-        gb = ca.vertcat(*self.bc_b(x, p, th))
-        if ga.numel() + gb.numel() != self.n_x + self.n_p:
-            raise ValueError(f"{self.name}: {ga.numel()} + {gb.numel()} boundary conditions for "
-                             f"{self.n_x} states and {self.n_p} unknown parameters")
-        self.bc_a_names = list(self.bc_a_names) or [f"bc_a{i}" for i in range(ga.numel())]
-        self.bc_b_names = list(self.bc_b_names) or [f"bc_b{i}" for i in range(gb.numel())]
-        self.n_a = ga.numel()
-        self.rhs = ca.Function("rhs", [x, p, th], [fx], ["x", "p", "theta"], ["dxdt"])
-        self.bca = ca.Function("bc_a", [x, p, th], [ga])
-        self.bcb = ca.Function("bc_b", [x, p, th], [gb])
+from .mesh import MeshFunction, mesh_nodes
+from .problem import BVP
 
 
 def collocation_matrices(degree: int, scheme: str):
@@ -105,36 +57,6 @@ def collocation_matrices(degree: int, scheme: str):
             C[r, j] = dpoly(tau[j])
         B[r] = np.polyint(poly)(1.0)
     return tau, C, D, B
-
-
-def lagrange_basis(tau: np.ndarray, s: np.ndarray, derivative: bool = False) -> np.ndarray:
-    """Values (or derivatives) of the Lagrange basis on nodes tau at local points s: shape (len(s), len(tau))."""
-    s = np.atleast_1d(np.asarray(s, dtype=float))
-    if s.size <= 64:          # the same few local points are asked for again and again
-        key = (tuple(np.asarray(tau, float)), tuple(s), derivative)
-        hit = _BASIS_CACHE.get(key)
-        if hit is None:
-            hit = _BASIS_CACHE[key] = _lagrange_basis(np.asarray(tau, float), s, derivative)
-            if len(_BASIS_CACHE) > 256:
-                _BASIS_CACHE.pop(next(iter(_BASIS_CACHE)))
-        return hit.copy()
-    return _lagrange_basis(np.asarray(tau, float), s, derivative)
-
-
-_BASIS_CACHE: dict = {}
-
-
-def _lagrange_basis(tau: np.ndarray, s: np.ndarray, derivative: bool) -> np.ndarray:
-    n = len(tau)
-    out = np.zeros((len(s), n))
-    for r in range(n):
-        coeff = np.array([1.0])
-        for q in range(n):
-            if q != r:
-                coeff = np.convolve(coeff, [1.0, -tau[q]]) / (tau[r] - tau[q])
-        poly = np.poly1d(coeff)
-        out[:, r] = (np.polyder(poly) if derivative else poly)(s)
-    return out
 
 
 class Collocation:
@@ -214,20 +136,37 @@ class Collocation:
         rows.append(sum(self.D[r] * zr[r] for r in range(K + 1)) - zn)
         return ca.Function("interval", [z, zn, h, xs, p, th], [ca.vertcat(*rows)])
 
-    # -- layout helpers ---------------------------------------------------
-    def pack(self, Zphys: np.ndarray, x_end: np.ndarray, p: np.ndarray, xs, ps) -> np.ndarray:
-        """Decision vector from physical node values Z (nx x N(K+1)), x_end and p."""
-        Zs = np.asarray(Zphys) / np.asarray(xs)[:, None]
-        return np.concatenate([Zs.reshape(-1, order="F"), np.asarray(x_end) / xs, np.asarray(p) / ps])
+    # -- layout: MeshFunction <-> NLP vectors (the one home of this packing) -----------
+    def start_values(self, fun: MeshFunction, mesh) -> np.ndarray:
+        """Node values (nx x N(K+1)+1) on ``mesh`` with this collocation's points: fun's own
+        node values when it lives on that mesh with these points, else fun evaluated there."""
+        mesh = np.asarray(mesh, float)
+        if fun.N == self.N and np.array_equal(fun.mesh, mesh) and np.array_equal(fun.tau, self.tau):
+            return fun.node_values()
+        return fun(mesh_nodes(mesh, self.tau))
 
-    def unpack(self, w: np.ndarray, xs, ps):
-        """Physical (Z, x_end, p) from a decision vector."""
+    @staticmethod
+    def scales(values: np.ndarray, p, floor: float):
+        """Variable scales: max(max |x_j| over the nodes, floor) per state, max(|p_k|, floor) per
+        unknown parameter."""
+        xs = np.maximum(np.max(np.abs(values), axis=1), floor)
+        return xs, np.maximum(np.abs(np.asarray(p, float).ravel()), floor)
+
+    def encode(self, values: np.ndarray, p, xs, ps) -> np.ndarray:
+        """Scaled decision vector from physical node values (nx x N(K+1)+1, interval by
+        interval, then x(1)) and unknown parameters p."""
+        Zs = np.asarray(values, float) / np.asarray(xs)[:, None]
+        return np.concatenate([Zs[:, :-1].reshape(-1, order="F"), Zs[:, -1],
+                               np.asarray(p, float).ravel() / ps])
+
+    def decode(self, w: np.ndarray, mesh, xs, ps):
+        """(MeshFunction on ``mesh``, p) in physical variables from a scaled decision vector."""
         nx, N, K = self.bvp.n_x, self.N, self.K
         w = np.asarray(w).ravel()
         Z = w[:N * self.block].reshape(nx, N * (K + 1), order="F") * np.asarray(xs)[:, None]
         x_end = w[N * self.block:N * self.block + nx] * xs
         p = w[N * self.block + nx:] * ps
-        return Z, x_end, p
+        return MeshFunction(np.asarray(mesh, float), self.tau, Z, x_end), p
 
     def parameters(self, theta, h, xs, ps) -> np.ndarray:
         return np.concatenate([np.ravel(theta), np.ravel(h), np.ravel(xs), np.ravel(ps)])
@@ -351,97 +290,3 @@ class Collocation:
         J = J_mid + ca.vertcat(Ja, type(Ja)(N * blk, self.n_w), Jb)
         self._jac = ca.Function("jac_g", [self.w_sym, self.P_sym], [J, ca.vertcat(ga, ca.vec(rmid), gb)])
         return self._jac
-
-
-# ---------------------------------------------------------------------------
-# Piecewise-polynomial solution on a mesh
-# ---------------------------------------------------------------------------
-def mesh_nodes(mesh: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Node abscissae of a mesh, interval by interval (start and collocation points), then t = 1."""
-    mesh = np.asarray(mesh, float)
-    h = np.diff(mesh)
-    return np.append((mesh[:-1, None] + h[:, None] * np.asarray(tau)[None, :]).ravel(), mesh[-1])
-
-
-@dataclass
-class MeshFunction:
-    """The collocation polynomial: node values on a mesh, evaluable anywhere on [0, 1]."""
-
-    mesh: np.ndarray          # N + 1 nodes
-    tau: np.ndarray           # K + 1 local nodes (tau_0 = 0)
-    Z: np.ndarray             # nx x N(K+1) node values, interval by interval
-    x_end: np.ndarray         # value at t = 1
-
-    @property
-    def N(self):
-        return len(self.mesh) - 1
-
-    @property
-    def K(self):
-        return len(self.tau) - 1
-
-    def nodes(self):
-        """All node abscissae (interval starts and collocation points) and t = 1."""
-        return mesh_nodes(self.mesh, self.tau)
-
-    def node_values(self):
-        return np.hstack([self.Z, self.x_end[:, None]])
-
-    def __call__(self, t, derivative: bool = False):
-        """Values (nx x len(t)) of the polynomial, or of its t-derivative, at t."""
-        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), self.mesh[0], self.mesh[-1])
-        idx = np.clip(np.searchsorted(self.mesh, t, side="right") - 1, 0, self.N - 1)
-        h = np.diff(self.mesh)
-        s = (t - self.mesh[idx]) / h[idx]
-        basis = lagrange_basis(self.tau, s, derivative)                  # M x K1
-        Zb = self.Z.reshape(self.Z.shape[0], self.N, self.K + 1)[:, idx, :]  # nx x M x K1
-        out = np.einsum("imr,mr->im", Zb, basis)
-        return out / h[idx][None, :] if derivative else out
-
-    def evaluate_local(self, s_local: np.ndarray, derivative: bool = False):
-        """Values at the same local points s in every interval: nx x N x len(s) (vectorised)."""
-        basis = lagrange_basis(self.tau, s_local, derivative)            # ns x K1
-        nx, K1 = self.Z.shape[0], self.K + 1
-        Zb = self.Z.reshape(nx, self.N, K1)
-        vals = np.einsum("inr,sr->ins", Zb, basis)
-        if derivative:
-            vals = vals / np.diff(self.mesh)[None, :, None]
-        return vals
-
-
-def defect(fun: MeshFunction, rhs: Callable, s_test=None):
-    """Continuous residual r = x_h' - f(x_h) at test points inside each interval.
-
-    Returns (t, r, fvals) with arrays nx x N x ns.  ``rhs`` maps an nx x M array of
-    states to an nx x M array of derivatives.  Default test points are the
-    midpoints between the nodes 0, tau_1..tau_K, 1 (where the collocation
-    residual is not zero by construction).
-    """
-    if s_test is None:
-        nodes = np.unique(np.concatenate([fun.tau, [1.0]]))
-        s_test = 0.5 * (nodes[:-1] + nodes[1:])
-    s_test = np.asarray(s_test, float)
-    x = fun.evaluate_local(s_test)
-    dx = fun.evaluate_local(s_test, derivative=True)
-    nx, N, ns = x.shape
-    f = np.asarray(rhs(x.reshape(nx, -1))).reshape(nx, N, ns)
-    h = np.diff(fun.mesh)
-    t = fun.mesh[:-1, None] + h[:, None] * s_test[None, :]
-    return t, dx - f, f
-
-
-def equidistribute(mesh: np.ndarray, interval_error: np.ndarray, order: int, n_intervals: int,
-                   floor: float = 0.05):
-    """A mesh of n_intervals whose intervals carry equal shares of the error density.
-
-    The density on interval i is (err_i)^(1/order) / h_i (err_i ~ h_i^order), with a
-    floor of ``floor`` times its mean so that no part of the domain is starved.
-    """
-    h = np.diff(mesh)
-    dens = np.maximum(interval_error, 1e-300) ** (1.0 / order) / h
-    dens = np.maximum(dens, floor * np.average(dens, weights=h))
-    cum = np.concatenate([[0.0], np.cumsum(dens * h)])
-    targets = np.linspace(0.0, cum[-1], n_intervals + 1)
-    new = np.interp(targets, cum, mesh)
-    new[0], new[-1] = mesh[0], mesh[-1]
-    return new

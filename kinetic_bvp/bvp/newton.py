@@ -1,0 +1,234 @@
+"""The nonlinear solve of a collocation system: one policy for every client.
+
+:class:`Workspace` holds the collocation NLPs of one BVP, degree and scheme (built once per
+number of intervals N: the mesh and the variable scales are NLP parameters) and solves the
+square collocation system on a mesh by the policy of :class:`SolvePolicy`:
+
+1. Variables are scaled by max(max |x_j|, ``scale_floor``) of the starting profile, unknown
+   parameters by max(|p_k|, ``scale_floor``).
+2. CasADi's Newton rootfinder on the assembled block-banded Jacobian (sparse LU); if it fails and
+   N <= ``ipopt_max_intervals``, IPOPT on the same equations with the BVP's bounds (zero
+   objective, exact Hessian, MUMPS without its own scaling; ``max_wall_time`` from the caller's
+   deadline when it has one).
+3. A solve is accepted on its residual, whichever method stopped: max |g| <= max(10
+   ``newton_tol``, the round-off floor) with the iterate inside the bounds (for IPOPT, which
+   must also report success, 10 max(``newton_tol``, ``ipopt_tol``)).  The round-off floor
+   scales with the problem: 10 eps max_j sum_r |C_rj| / min h (the collocation rows are
+   divided by h), and, row by row, 10 eps (|J| |w|)_i, the rounding error of evaluating row i
+   at w (a linear problem with 1/eps coefficients has residuals of order eps / eps there, far
+   above a fixed absolute 1e-10).  Newton also stops without "success" when its steps fall
+   below its own threshold with the residual at that floor; the residual test accepts those.
+"""
+from __future__ import annotations
+
+import contextlib
+import io as _io
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .collocation import Collocation
+from .error import algebraic_check
+from .mesh import MeshFunction
+from .problem import BVP
+
+
+@dataclass(frozen=True)
+class SolvePolicy:
+    """Settings of :meth:`Workspace.solve_on_mesh` (module docstring)."""
+
+    newton_tol: float = 1e-10
+    newton_max_iter: int = 30
+    ipopt_tol: float = 1e-10
+    ipopt_max_iter: int = 300
+    ipopt_max_intervals: int = 400
+    scale_floor: float = 1.0
+    method: str = "auto"                   # "auto", or "newton"/"ipopt" to force one for every solve
+    time_limit_s: float | None = None      # IPOPT's max_wall_time when there is no deadline
+
+
+def roundoff_floor(col: Collocation, P) -> float:
+    """Smallest collocation residual round-off lets Newton reach: the rows are
+    (sum_r C_rj z_r)/h - f/x_scale, so 10 eps max_j sum_r |C_rj| / min h (|z| <= 1)."""
+    h = np.asarray(P)[col.bvp.n_theta:col.bvp.n_theta + col.N]
+    return 10.0 * np.finfo(float).eps * float(np.abs(col.C).sum(axis=0).max()) / float(h.min())
+
+
+def wall_budget(deadline: float | None, time_limit: float | None) -> float | None:
+    """IPOPT's ``max_wall_time`` for the next call: the time left before ``deadline``, rounded
+    down on the ladder 0.1 s x 2^(k/4) (at most 16 % below the time left, and only a few NLP
+    solvers built per mesh size), at most ``time_limit``; 0 when less than 0.1 s is left; None
+    (no limit) without deadline and limit.  Without this a call begun just before the deadline
+    could run a whole ``time_limit`` past it (the stress run saw 94 s on a 60 s limit)."""
+    if deadline is None:
+        return None if time_limit is None else float(time_limit)
+    left = deadline - time.perf_counter()
+    if left < 0.1:
+        return 0.0
+    ladder = 0.1 * 2.0 ** (math.floor(4.0 * math.log2(left / 0.1)) / 4.0)
+    return ladder if time_limit is None else min(float(time_limit), ladder)
+
+
+class Workspace:
+    """Collocation NLPs and solvers of one BVP, degree and scheme, cached per number of intervals.
+
+    Pass the same workspace to successive solves (e.g. a chain eps = 1e-2, 1e-3, 1e-4, or the
+    cases of a sweep) to reuse the builds.  ``deadline`` (a ``time.perf_counter()`` value or
+    None) bounds IPOPT's wall time.
+    """
+
+    def __init__(self, bvp: BVP, degree: int = 3, scheme: str = "legendre", policy: SolvePolicy | None = None):
+        self.bvp, self.degree, self.scheme = bvp, degree, scheme
+        self.policy = policy or SolvePolicy()
+        self.deadline: float | None = None
+        self._cols: dict[int, Collocation] = {}
+        self._jac: dict[int, ca.Function] = {}
+        self.build_time_s = 0.0
+
+    def collocation(self, n: int) -> Collocation:
+        """The (cached) collocation NLP on n intervals."""
+        if n not in self._cols:
+            t0 = time.perf_counter()
+            self._cols[n] = Collocation(self.bvp, n, self.degree, self.scheme)
+            self.build_time_s += time.perf_counter() - t0
+        return self._cols[n]
+
+    def jacobian(self, n: int) -> ca.Function:
+        """(w, P) -> sparse dg/dw on n intervals (cached)."""
+        if n not in self._jac:
+            self._jac[n] = self.collocation(n).jacobian_function()
+        return self._jac[n]
+
+    def algebraic_check(self, n: int, w, P):
+        """(||J^-1||_inf estimate, max |J^-1 g|) at w (:func:`~kinetic_bvp.bvp.error.algebraic_check`)."""
+        return algebraic_check(self.jacobian(n)(w, P), self.collocation(n).g_fun(w, P))
+
+    def rhs(self, X: np.ndarray, p, theta) -> np.ndarray:
+        """f at the columns of X (nx x M)."""
+        X = np.asarray(X, float)
+        if X.shape[1] == 0:
+            return X.copy()
+        return np.array(self.bvp.rhs(X, np.asarray(p, float), np.asarray(theta, float)))
+
+    # ------------------------------------------------------------------
+    def solve_on_mesh(self, theta, mesh, start: MeshFunction, p0, method: str = "auto"):
+        """Collocation solution on ``mesh`` from ``start``: (fun, p, info).
+
+        ``method``: "newton", "ipopt" or "auto" (Newton, then IPOPT on meshes up to
+        ``ipopt_max_intervals``); ``policy.method`` other than "auto" overrides it.  ``info``:
+        success, method, status, iterations, attempts (method, status, iterations, wall time),
+        wall_time_s, residual (max |g|, scaled), worst (label of the largest residual), and the
+        NLP's own w, P, g, x_scale, p_scale, collocation.
+        """
+        pol = self.policy
+        mesh = np.asarray(mesh, float)
+        N = len(mesh) - 1
+        col = self.collocation(N)
+        vals = col.start_values(start, mesh)
+        p0 = np.asarray(p0, float).ravel()
+        xs, ps = col.scales(vals, p0, pol.scale_floor)
+        w0 = col.encode(vals, p0, xs, ps)
+        P = col.parameters(theta, np.diff(mesh), xs, ps)
+        lb, ub = col.bounds(xs, ps)
+        method = method if pol.method == "auto" else pol.method
+        methods = ["newton", "ipopt"] if method == "auto" else [method]
+        if method == "auto" and N > pol.ipopt_max_intervals:
+            methods = ["newton"]      # IPOPT's MUMPS factorisations stall on large meshes (issue 4)
+        attempts, iterations = [], 0
+        t0 = time.perf_counter()
+        captured = _io.StringIO()
+        for m in methods:
+            t1 = time.perf_counter()
+            with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured):
+                w, g, ok, status, iters = self._run(m, col, w0, P, lb, ub)
+            attempts.append((m, status, iters, time.perf_counter() - t1))
+            iterations += max(iters, 0)
+            if ok:
+                break
+        info = {"success": ok, "method": m, "status": status, "iterations": iterations,
+                "attempts": attempts, "N": N, "theta": np.array(theta, float),
+                "wall_time_s": time.perf_counter() - t0, "w": w, "P": P, "g": g,
+                "x_scale": xs, "p_scale": ps, "collocation": col}
+        if np.all(np.isfinite(g)):
+            k = int(np.argmax(np.abs(g)))
+            info["residual"] = float(abs(g[k]))
+            kind, name, i, j = col.row_labels()[k]
+            if kind == "collocation":
+                tk = mesh[i] + (mesh[i + 1] - mesh[i]) * col.tau[j]
+            else:                          # continuity: end of interval i; bc_a: t = 0; bc_b: t = 1
+                tk = mesh[min(i + (kind == "continuity"), N)]
+            info["worst"] = f"{kind} row of {name!r}, interval {i}, t = {tk:.6g}"
+        else:
+            info["residual"] = math.inf
+            info["worst"] = "non-finite residual (NaN or Inf in f or in the boundary conditions)"
+        fun, p = col.decode(w, mesh, xs, ps)
+        return fun, p, info
+
+    def _small(self, col, w, P, g, tol: float) -> bool:
+        """The acceptance test of the module docstring on a finite residual g at w."""
+        gmax = float(np.max(np.abs(g)))
+        if gmax <= max(10.0 * tol, roundoff_floor(col, P)):
+            return True
+        # the row-wise rounding floor, only where the plain test fails (it costs a Jacobian)
+        J = (self.jacobian(col.N) if self._cols.get(col.N) is col else col.jacobian_function())(w, P)
+        r, c = (np.asarray(v, dtype=np.int64) for v in J.sparsity().get_triplet())
+        absJw = np.bincount(r, weights=np.abs(np.array(J.nonzeros(), float).ravel() * w[c]), minlength=col.n_g)
+        floor = 10.0 * np.finfo(float).eps * absJw
+        return bool(np.all(np.abs(g) <= np.maximum(10.0 * tol, floor)))
+
+    def _run(self, m, col, w0, P, lb, ub):
+        """One Newton or IPOPT run: (w, g, ok, status, iterations). CasADi's messages are captured."""
+        pol = self.policy
+        if m == "newton":
+            rf = col.solver("newton", {"abstol": pol.newton_tol, "max_iter": pol.newton_max_iter})
+            try:
+                w = np.array(rf(w0, P)).ravel()
+                rst = rf.stats()
+            except RuntimeError as e:   # casadi raises on NaN in the first evaluation
+                w = np.full_like(w0, np.nan)
+                err = (str(e).strip().splitlines() or ["?"])[-1][:200]
+                rst = {"success": False, "return_status": f"error: {err}", "iter_count": 0}
+            status = rst.get("return_status", "?") or "stopped"
+        else:
+            wall = wall_budget(self.deadline, pol.time_limit_s)
+            if wall is not None and wall <= 0.0:
+                return (np.full_like(w0, np.nan), np.full(col.n_g, np.nan), False,
+                        "time limit reached before IPOPT could start", 0)
+            opts = {"ipopt.tol": pol.ipopt_tol, "ipopt.constr_viol_tol": pol.ipopt_tol,
+                    "ipopt.max_iter": pol.ipopt_max_iter, "ipopt.mumps_scaling": 0,
+                    "ipopt.hessian_approximation": "exact"}
+            # mumps_scaling 0: the variables and equations are scaled already, and MUMPS's own
+            # scaling of this square KKT system (zero Hessian block) is what made IPOPT stall on
+            # meshes of 600+ intervals (issue 4); exact Hessian (built on the mapped one-interval
+            # graph, so cheap): the limited-memory approximation fails more often from cold guesses
+            if wall is not None:
+                opts["ipopt.max_wall_time"] = float(wall)
+            solver = col.solver("ipopt", opts)
+            try:
+                w = np.array(solver(x0=w0, p=P, lbg=0, ubg=0, lbx=lb, ubx=ub)["x"]).ravel()
+                rst = solver.stats()
+            except RuntimeError as e:   # its stats would be an earlier call's: report the error
+                w = np.full_like(w0, np.nan)
+                rst = {"success": False, "iter_count": 0,
+                       "return_status": "failed: " + (str(e).strip().splitlines() or ["?"])[-1][:200]}
+            status = rst.get("return_status", "?")
+        g = np.array(col.g_fun(w, P)).ravel()
+        finite = bool(np.all(np.isfinite(g)))
+        tol = pol.newton_tol if m == "newton" else max(pol.newton_tol, pol.ipopt_tol)
+        small = finite and self._small(col, w, P, g, tol)
+        inside = bool(np.all(w >= lb - 1e-12) and np.all(w <= ub + 1e-12))
+        ok = small and inside
+        if m == "ipopt":
+            ok = ok and bool(rst.get("success", False))
+        if ok:
+            status = "success" if m == "newton" else status
+        elif small:
+            status = "left physical range"
+        elif status == "success":          # Newton's claim, not borne out by the residual
+            status = "residual too large" if finite else "success (but the residual is not finite)"
+        elif status == "Solve_Succeeded":
+            status += " (but the residual is not finite)" if not finite else " (residual too large)"
+        return w, g, ok, status, int(rst.get("iter_count", -1))
