@@ -84,6 +84,7 @@ from . import io
 from . import model as mdl
 from . import reference as ref
 from . import sensitivity as sens
+from .bvp.driver import refit
 from .bvp.mesh import MeshFunction, equidistribute
 from .solution import Solution, finite_or_none as _num
 
@@ -558,24 +559,11 @@ def refresh_mesh(solver, state: CaseState, factor: float = 10.0, max_intervals: 
     """Keep a state's mesh fitted to its solution as the parameters move: if the defect exceeds
     ``factor`` x ``numerics.defect_tol``, equidistribute it on the same N, then on 2N, re-solving by
     Newton at the same parameters.  Returns (fun, H) (unchanged if the mesh is still good)."""
-    tol = factor * solver.numerics.defect_tol
-    fun, H = state.fun, state.H
-    err = _defect(solver, fun, H, state.theta)
-    if np.all(np.isfinite(err)) and err.max() <= tol:
-        return fun, H
-    nmax = max_intervals or solver.numerics.max_intervals
-    for n in (fun.N, 2 * fun.N, 4 * fun.N):
-        if n > nmax:
-            break
-        mesh = equidistribute(fun.mesh, err, solver.numerics.degree + 1, n)
-        f2, H2, st = solver.solve_on_mesh(state.theta, mesh, fun, H, method="newton")
-        if not st["success"]:
-            continue
-        fun, H = f2, H2
-        err = _defect(solver, fun, H, state.theta)
-        if err.max() <= tol:
-            break
-    return fun, H
+    fun, p, _ = refit((state.fun, np.array([state.H]), None),
+                      lambda f, p, info: _defect(solver, f, float(p[0]), state.theta),
+                      solver._newton_at(state.theta), factor * solver.numerics.defect_tol,
+                      solver.numerics.degree + 1, (1, 2, 4), max_intervals or solver.numerics.max_intervals)
+    return fun, float(p[0])
 
 
 def solve_state(solver, spec: FitSpec, pt: Point, params: dict, state: CaseState, holdup: float):

@@ -1,15 +1,14 @@
 """Parametric sensitivities of a solved incline case: dH, dU and d(flow rate) w.r.t. the model parameters.
 
-Method: the implicit-function theorem on the collocation system, through CasADi.
-The collocation system g(w, theta) = 0 of a solved case (its own mesh, the one
-:class:`~kinetic_bvp.solver.InclineSolver` verified) is handed to CasADi's
-Newton ``rootfinder``; the root w(theta) is then a differentiable CasADi
-expression, whose forward derivative is CasADi's parametric sensitivity
-dw/dtheta = -(dg/dw)^-1 dg/dtheta (one sparse QR of the collocation Jacobian
-built by AD, one solve per parameter).  H, U and the flow rate are symbolic
-functions of w (:func:`depth_integrals`, the quadrature :class:`Solution` uses),
-so their derivatives follow by the chain rule inside CasADi.  No finite
-differences; ``tests/test_sensitivity.py`` compares with them.
+Method: the implicit-function theorem on the collocation system g(w, theta) = 0 of a solved
+case (its own mesh, the one :class:`~kinetic_bvp.solver.InclineSolver` verified):
+dw/dtheta = -(dg/dw)^-1 dg/dtheta, with dg/dw the assembled block-banded Jacobian and
+dg/dtheta by forward AD, solved by :meth:`~kinetic_bvp.bvp.collocation.Collocation.implicit_solve`
+(one sparse LU for the Newton correction J^-1 g and every parameter at once: the same
+factorisation the continuation predictor uses).  The correction polishes the root (w - J^-1 g;
+its size is reported as ``root_shift``).  H, U and the flow rate are symbolic functions of w
+(:func:`depth_integrals`, the quadrature :class:`Solution` uses), so their derivatives follow by
+the chain rule.  No finite differences; ``tests/test_sensitivity.py`` compares with them.
 
 Why not ``nlpsol.factory(..., ['jac:x:p'])`` on the IPOPT form of the same
 system: the incline NLP has no objective, so its KKT sensitivities reduce to
@@ -17,9 +16,9 @@ exactly this implicit-function theorem on the constraints; but the factory
 builds the exact Hessian of the Lagrangian first (8.7 s at 100 intervals on
 this machine, more on the 400-800-interval meshes of the shipped cases), and
 with CasADi 3.8.2 its evaluation failed ("Evaluation failed" after IPOPT's
-Solve_Succeeded) on a converged 25 deg case.  The rootfinder route costs
-0.1-0.5 s per case (build and evaluation), cheap enough for every
-``kinetic-bvp run``.
+Solve_Succeeded) on a converged 25 deg case.  (An earlier version differentiated a second
+Newton ``rootfinder`` with sparse QR, built per mesh size; the direct solve needs no new
+rootfinder and no QR, whose symbolic analysis is the memory hog at large N.)
 
 Parameters: every entry of the parameter vector (:data:`kinetic_bvp.model.PARAMETER_NAMES`):
 the effective restitution e, the chain constant c, the bumpiness psi (per
@@ -45,8 +44,8 @@ from .constitutive import effective_restitution
 
 #: Integral quantities whose derivatives are reported, as named in summary.json.
 QUANTITIES = ("H_over_d", "U_over_sqrt_gd", "flow_rate")
-METHOD = ("implicit-function theorem on the collocation system via CasADi's Newton rootfinder "
-          "(forward sensitivities of the root w.r.t. the parameters; exact derivatives of the "
+METHOD = ("implicit-function theorem on the collocation system: dw/dtheta = -(dg/dw)^-1 dg/dtheta "
+          "with one sparse LU of the block-banded collocation Jacobian (exact derivatives of the "
           "discrete solution, not finite differences)")
 
 _FUNCTIONS: "weakref.WeakKeyDictionary[Collocation, dict]" = weakref.WeakKeyDictionary()
@@ -92,26 +91,26 @@ def velocity_segments(col: Collocation, w, h, xs):
 
 
 def _functions(solver, col: Collocation) -> dict:
-    """The (cached) CasADi functions of one collocation size: root + integrals + their theta-Jacobian."""
+    """The (cached) CasADi function of one collocation size: (w0, P) -> the Newton correction
+    J^-1 g, the integrals (H, U, q) at the polished root and their theta-Jacobian (module docstring)."""
     if col in _FUNCTIONS:
         return _FUNCTIONS[col]
     t0 = time.perf_counter()
-    ropts = {"abstol": max(solver.numerics.ipopt_tol, 1e-12), "max_iter": 20, "error_on_fail": False}
-    if hasattr(col, "jac_g_fun"):       # the assembled block-banded Jacobian, sparse QR
-        ropts.update({"jacobian_function": col.jac_g_fun(), "linear_solver": "qr"})
-    rf = ca.rootfinder("sens_root", "newton", col.g_fun, ropts)
-    nx, N = col.bvp.n_x, col.N
+    nt, N, nx = col.bvp.n_theta, col.N, col.bvp.n_x
     w0 = ca.MX.sym("w0", col.n_w)
-    th = ca.MX.sym("theta", col.bvp.n_theta)
-    h = ca.MX.sym("h", N)
-    xs = ca.MX.sym("xs", nx)
-    ps = ca.MX.sym("ps", col.bvp.n_p)
-    w = rf(w0, ca.vertcat(th, h, xs, ps))
-    H, U, q = depth_integrals(col, w, h, xs, ps, solver.options.nu_singular, solver.numerics.transformed)
-    out = ca.vertcat(H, U, q)
-    F = ca.Function("incline_sensitivities", [w0, th, h, xs, ps], [w, out, ca.jacobian(out, th)],
-                    ["w0", "theta", "h", "xs", "ps"], ["w", "integrals", "jac_integrals_theta"])
-    funs = {"F": F, "root": rf, "build_time": time.perf_counter() - t0}
+    P = ca.MX.sym("P", col.n_par)
+    h, xs, ps = P[nt:nt + N], P[nt + N:nt + N + nx], P[nt + N + nx:]
+    g0 = col.g_fun(w0, P)
+    X = col.implicit_solve_expr(w0, P, ca.horzcat(g0, col.theta_jacobian()(w0, P)))
+    step, dw = X[:, 0], -X[:, 1:]
+    wv = ca.MX.sym("w", col.n_w)
+    out = ca.vertcat(*depth_integrals(col, wv, h, xs, ps, solver.options.nu_singular, solver.numerics.transformed))
+    integrals = ca.Function("integrals", [wv, P], [out, ca.jacobian(out, wv)])
+    w = w0 - step
+    vals, dI = integrals(w, P)
+    F = ca.Function("incline_sensitivities", [w0, P], [step, vals, ca.mtimes(dI, dw), col.g_fun(w, P)],
+                    ["w0", "P"], ["newton_correction", "integrals", "jac_integrals_theta", "g"])
+    funs = {"F": F, "build_time": time.perf_counter() - t0}
     _FUNCTIONS[col] = funs
     return funs
 
@@ -119,28 +118,29 @@ def _functions(solver, col: Collocation) -> dict:
 def mesh_jacobian(solver, fun, H: float, theta):
     """(values, J, shift) for a solution ``fun`` of the collocation system on its mesh (solver states).
 
-    values = (H, U, q); J = d(values)/d(theta), 3 x 7, by CasADi's implicit-function-theorem
-    sensitivities of the Newton root; shift = max change of the (scaled) root in the re-solve.
-    Raises ``ValueError`` if the root is not recovered (``fun`` does not solve the system).
+    values = (H, U, q) at the polished root w = w0 - J^-1 g; J = d(values)/d(theta), 3 x 7, by
+    the implicit-function theorem (module docstring); shift = max |J^-1 g|, the change of the
+    (scaled) root.  Raises ``ValueError`` if ``fun`` is not a root of the system (the shift is not
+    small, or a value is not finite).
     """
     col = solver.collocation(fun.N)
     funs = _functions(solver, col)
     allv = fun.node_values()
     xs, _ = col.scales(allv, [H], solver.workspace.policy.scale_floor)
     ps = np.array([H])
-    h = np.diff(fun.mesh)
-    theta = np.asarray(theta, float)
     w0 = col.encode(allv, [H], xs, ps)
-    w, vals, J = funs["F"](w0, theta, h, xs, ps)
-    w = np.array(w).ravel()
-    vals = np.array(vals).ravel()
-    g = np.array(col.g_fun(w, col.parameters(theta, h, xs, ps))).ravel()
+    P = col.parameters(np.asarray(theta, float), np.diff(fun.mesh), xs, ps)
+    try:
+        step, vals, J, g = (np.array(v) for v in funs["F"](w0, P))
+    except RuntimeError:          # NaN in the Jacobian (csparse asserts on it)
+        step = vals = J = g = np.array([np.nan])
     scale = max(1.0, float(np.max(np.abs(w0))))
-    if not (np.all(np.isfinite(g)) and np.all(np.isfinite(np.array(J)))
-            and np.max(np.abs(w - w0)) <= 1e-6 * scale):
-        raise ValueError("the Newton root of the collocation system was not recovered at the solution "
-                         f"(max residual {np.max(np.abs(g)):.2e}, shift {np.max(np.abs(w - w0)):.2e})")
-    return vals, np.array(J), float(np.max(np.abs(w - w0)))
+    shift = float(np.max(np.abs(step))) if np.all(np.isfinite(step)) else math.inf
+    if not (np.all(np.isfinite(g)) and np.all(np.isfinite(J)) and shift <= 1e-6 * scale):
+        g0 = np.array(col.g_fun(w0, P)).ravel()
+        raise ValueError("the root of the collocation system was not recovered at this solution (it is "
+                         f"not a root: max residual {np.max(np.abs(g0)):.2e}, Newton correction {shift:.2e})")
+    return vals.ravel(), J, shift
 
 
 def theta_jacobian(sol):

@@ -38,9 +38,9 @@ from . import incline as inc
 from . import model as mdl
 from .bvp.collocation import Collocation
 from .bvp.continuation import Path, StepControl, follow, tangent_predictor
-from .bvp.driver import refine
+from .bvp.driver import refine, refit
 from .bvp.error import DefectControl, relative_defect
-from .bvp.mesh import MeshFunction, equidistribute, graded_mesh, halved, mesh_nodes
+from .bvp.mesh import MeshFunction, graded_mesh, halved, mesh_nodes
 from .bvp.newton import SolvePolicy, Workspace, wall_budget
 from .solution import Solution
 
@@ -223,9 +223,7 @@ class InclineSolver:
                 totals["iterations"] += st2["iterations"]
                 totals["wall"] += st2["wall_time_s"]
                 return f2, np.array([H2]), st2
-            control = DefectControl(
-                lambda f, p, info: self.defect_per_interval(f, float(p[0]), theta, info["x_scale"])[0],
-                nm.degree + 1, nm.max_intervals)
+            control = DefectControl(self._interval_defect(theta), nm.degree + 1, nm.max_intervals)
             out = refine((fun, np.array([H]), st), control, solve, nm.defect_tol, nm.max_refinements,
                          nm.max_intervals, self._deadline)
             fun, p, st = out.state
@@ -253,20 +251,20 @@ class InclineSolver:
         and the corrector does not stall on an under-resolved discrete problem.
         """
         nm = self.numerics
-        err, _ = self.defect_per_interval(fun, H, theta, st["x_scale"])
-        if err.max() <= nm.path_defect_factor * nm.defect_tol:
-            return fun, H, st, fun.mesh
-        for n_new in (fun.N, 2 * fun.N):
-            if n_new > nm.max_intervals:
-                break
-            new_mesh = equidistribute(fun.mesh, err, nm.degree + 1, n_new)
-            f2, H2, st2 = self.solve_on_mesh(theta, new_mesh, fun, H, method="newton")
-            if st2["success"]:
-                err2, _ = self.defect_per_interval(f2, H2, theta, st2["x_scale"])
-                fun, H, st, err = f2, H2, st2, err2
-                if err2.max() <= nm.path_defect_factor * nm.defect_tol:
-                    break
-        return fun, H, st, fun.mesh
+        fun, p, st = refit((fun, np.array([H]), st), self._interval_defect(theta), self._newton_at(theta),
+                           nm.path_defect_factor * nm.defect_tol, nm.degree + 1, (1, 2), nm.max_intervals)
+        return fun, float(p[0]), st, fun.mesh
+
+    def _interval_defect(self, theta):
+        """(fun, p, info) -> defect per interval in the solve's own variable scales."""
+        return lambda f, p, info: self.defect_per_interval(f, float(p[0]), theta, info["x_scale"])[0]
+
+    def _newton_at(self, theta):
+        """(mesh, fun, p) -> (fun, p, info): a Newton solve at theta on mesh from fun."""
+        def solve(mesh, frm, p_from):
+            f2, H2, st2 = self.solve_on_mesh(theta, mesh, frm, float(p_from[0]), method="newton")
+            return f2, np.array([H2]), st2
+        return solve
 
     def continuation(self, theta_from, sol_from: "Solution", theta_to, max_steps: int = 80,
                      progress=None):

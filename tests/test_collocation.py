@@ -1,6 +1,7 @@
 """The generic collocation core on a problem with an exact solution: convergence orders."""
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -111,3 +112,25 @@ def test_collocation_matrices_integrate_polynomials_exactly():
                 assert abs(vals @ D - 1.0) < 1e-12
                 assert abs(vals @ B - 1.0 / (q + 1)) < 1e-12
                 assert np.allclose(vals @ C, q * tau ** max(q - 1, 0) if q else 0 * tau, atol=1e-10)
+
+
+@pytest.mark.parametrize("formulation", ["map", "sx"])
+def test_theta_jacobian_and_tangent_are_the_implicit_function_theorem(formulation):
+    # theta enters f and both boundary conditions: the assembled dg/dtheta must be AD's on the whole
+    # graph, and tangent() must be -J^-1 (dg/dP dP) solved densely (a wrong block order, a missing
+    # boundary row or a sign would show)
+    bvp = BVP(n_x=2, n_p=1, n_theta=2, f=lambda x, p, th: [x[1], -th[0] * x[0] + th[1] * p[0]],
+              bc_a=lambda x, p, th: [x[0] - th[1], x[1] - 0.5 * th[0]],
+              bc_b=lambda x, p, th: [x[0] * th[0] - 1.0])
+    col = Collocation(bvp, 5, 2, "legendre", formulation=formulation)
+    rng = np.random.default_rng(3)
+    w = rng.standard_normal(col.n_w)
+    P = np.concatenate([[1.3, 0.4], rng.uniform(0.1, 0.3, 5), [1.0, 2.0], [1.5]])
+    theta = col.P_sym[:2]
+    ad = ca.Function("ad", [col.w_sym, col.P_sym], [ca.jacobian(col.g_sym, theta)])(w, P)
+    np.testing.assert_allclose(np.array(col.theta_jacobian()(w, P)), np.array(ad), rtol=1e-12, atol=1e-12)
+    dP = np.zeros(col.n_par)
+    dP[:2] = [0.01, -0.02]
+    J = np.array(col.jacobian_function()(w, P))
+    dense = -np.linalg.solve(J, np.array(ad) @ dP[:2])
+    np.testing.assert_allclose(col.tangent(w, P, dP), dense, rtol=1e-9, atol=1e-12)

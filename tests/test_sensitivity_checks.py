@@ -112,7 +112,7 @@ def test_velocity_segments_are_the_interval_integrals_of_u(col4):
 
 
 # ---------------------------------------------------------------------------
-# the rootfinder and its refusals
+# the cached functions and the refusals
 # ---------------------------------------------------------------------------
 def test_functions_are_built_once_per_collocation(col4):
     s = InclineSolver()                              # a fresh collocation object: not in the cache yet
@@ -122,8 +122,8 @@ def test_functions_are_built_once_per_collocation(col4):
     elapsed = time.perf_counter() - t0
     assert 0.0 <= funs["build_time"] <= elapsed       # a duration, measured inside the call
     assert sens._functions(s, col) is funs            # "(cached)"
-    # docs/numerics.md, fit.md: the rootfinder gets the collocation's assembled Jacobian
-    assert funs["root"].get_function("jac_g_x").name() == col.jac_g_fun().name()
+    # the Newton correction, the integrals and their theta-Jacobian in one function (docs/fit.md)
+    assert funs["F"].size_out(1) == (3, 1) and funs["F"].size_out(2) == (3, col.bvp.n_theta)
 
 
 def test_a_mesh_function_that_is_not_a_root_is_refused(solver, case25):
@@ -131,8 +131,8 @@ def test_a_mesh_function_that_is_not_a_root_is_refused(solver, case25):
     moved = MeshFunction(fun.mesh, fun.tau, fun.Z * (1 + 1e-3), fun.x_end * (1 + 1e-3))
     with pytest.raises(ValueError, match="not recovered"):
         sens.mesh_jacobian(solver, moved, case25.H, case25.theta)
-    # a start too far for Newton's 20 iterations, and one on which it cannot even evaluate: reported as
-    # the same ValueError (the docstring's), not as CasADi's RuntimeError
+    # a solution farther off, and one on which the system cannot even be evaluated: reported as the
+    # same ValueError (the docstring's), not as CasADi's RuntimeError
     far = MeshFunction(fun.mesh, fun.tau, fun.Z * 1.3, fun.x_end * 1.3)
     with pytest.raises(ValueError, match="not recovered"):
         sens.mesh_jacobian(solver, far, case25.H, case25.theta)

@@ -358,7 +358,7 @@ class Scripted:
         self.iterations = iterations
         monkeypatch.setattr(sv, "solve_on_mesh", self.solve_on_mesh)
         monkeypatch.setattr(sv, "defect_per_interval", self.defect_per_interval)
-        monkeypatch.setattr(solver_mod, "equidistribute", self.equidistribute)      # _adapt_on_path
+        monkeypatch.setattr(bvp_driver, "equidistribute", self.equidistribute)      # refit (_adapt_on_path)
         monkeypatch.setattr(bvp_error, "equidistribute", self.equidistribute)       # DefectControl
 
     def solve_on_mesh(self, theta, mesh, start, H0, method="auto"):

@@ -235,21 +235,46 @@ class Collocation:
         f = self.jac_g_fun()
         return ca.Function("jac_g", [self.w_sym, self.P_sym], [f(self.w_sym, self.P_sym)[0]])
 
+    # -- the implicit-function theorem: the one home of dw/dP (predictor, sensitivities) ----
+    def implicit_solve_expr(self, w, P, B):
+        """Symbolic (dg/dw)^-1 B at (w, P) (MX): one sparse LU (csparse) of the assembled
+        block-banded Jacobian for all the columns of B.  The continuation predictor
+        (:meth:`tangent`) and the parametric sensitivities of a solution
+        (:func:`kinetic_bvp.sensitivity.mesh_jacobian`) are both built on it, so each is one
+        call of one CasADi function with one factorisation."""
+        J, _ = self.jac_g_fun()(w, P)
+        return ca.solve(J, B, "csparse")
+
+    def theta_jacobian(self):
+        """CasADi function (w, P) -> dg/dtheta (n_g x n_theta), assembled like :meth:`jac_g_fun`:
+        the one-interval function's derivative in theta mapped over the intervals, the boundary
+        rows by AD of their own expressions."""
+        if getattr(self, "_dg_dtheta", None) is None:
+            Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = self._args
+            interval = self.interval_function()
+            z, zn, hh, xss, pp, th = (interval.sx_in(i) for i in range(6))
+            r = interval(z, zn, hh, xss, pp, th)
+            jt = ca.Function("interval_dtheta", [z, zn, hh, xss, pp, th], [ca.jacobian(r, th).T])
+            mid = jt.map(self.N)(Zcols, nxt, h.T, xs, p_phys, theta)           # n_theta x N * block
+            D = ca.vertcat(ca.jacobian(ga, theta), mid.T, ca.jacobian(gb, theta))
+            self._dg_dtheta = ca.Function("dg_dtheta", [self.w_sym, self.P_sym], [D])
+        return self._dg_dtheta
+
     def tangent(self, w, P, dP):
         """First-order change of the solution for a change dP of the NLP parameters.
 
         dw = -(dg/dw)^-1 (dg/dP dP) at (w, P): the implicit-function-theorem predictor of
-        continuation (dg/dP dP by one forward-mode directional derivative, dg/dw the
-        assembled Jacobian, factorised by sparse LU).
+        continuation (dg/dP dP by one forward-mode directional derivative, the solve by
+        :meth:`implicit_solve_expr`).  NaN where the Jacobian cannot be factorised.
         """
-        if getattr(self, "_jtimes", None) is None:
-            dPs = type(self.P_sym).sym("dP", self.n_par)
-            self._jtimes = ca.Function("dg_dP", [self.w_sym, self.P_sym, dPs],
-                                       [ca.jtimes(self.g_sym, self.P_sym, dPs)])
-            self._linsol = ca.Linsol("tangent_lu", "csparse", self.jac_g_fun().sparsity_out(0))
-        J, _ = self.jac_g_fun()(w, P)
-        r = self._jtimes(w, P, dP)
-        return -np.array(self._linsol.solve(J, r)).ravel()
+        if getattr(self, "_tangent", None) is None:
+            wm, Pm, dPm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par), ca.MX.sym("dP", self.n_par)
+            rhs = ca.jtimes(self.g_fun(wm, Pm), Pm, dPm)
+            self._tangent = ca.Function("tangent", [wm, Pm, dPm], [-self.implicit_solve_expr(wm, Pm, rhs)])
+        try:
+            return np.array(self._tangent(w, P, dP)).ravel()
+        except RuntimeError:       # NaN in the Jacobian (csparse asserts on it)
+            return np.full(self.n_w, np.nan)
 
     def jac_g_fun(self):
         """CasADi function (w, P) -> (dg/dw, g), assembled from per-interval Jacobians.

@@ -154,7 +154,7 @@ import numpy as np
 from .collocation import collocation_matrices
 from .continuation import Path, StepControl, follow
 from .error import RichardsonControl, relative_defect
-from .mesh import MeshFunction, mesh_nodes, select_mesh
+from .mesh import MeshFunction, equidistribute, mesh_nodes, select_mesh
 from .newton import SolvePolicy, Workspace
 from .problem import BVP
 from .result import DRIVER_MESSAGES, GenericResult
@@ -208,6 +208,36 @@ def refine(state: tuple, controller, solve, tol: float, max_refinements: int, ma
             if new is None or not new[2]["success"]:
                 return Refined(2, state, est, refinements, failed if new is None else new[2])
         state = new
+
+
+def refit(state: tuple, interval_defect, solve, tol: float, order: int, sizes=(1, 2),
+          max_intervals: int | None = None) -> tuple:
+    """Keep the mesh fitted to a solution whose parameters moved (a continuation step).
+
+    If the defect of ``state`` = (fun, p, info) (``interval_defect(fun, p, info)``, per interval)
+    is finite and at most ``tol``, ``state`` is returned as it is.  Else the defect is
+    equidistributed (:func:`~kinetic_bvp.bvp.mesh.equidistribute` with exponent ``order``) on
+    k N intervals for k in ``sizes`` (N of the starting mesh; none above ``max_intervals``) and the
+    problem re-solved there from the current solution (``solve(mesh, fun, p)``); a failed solve is
+    skipped, and the first solution within ``tol`` ends it.  Layers that sharpen along a path
+    then stay resolved, and the next corrector does not stall on an under-resolved discrete problem.
+    """
+    fun, p, info = state
+    err = interval_defect(fun, p, info)
+    if np.all(np.isfinite(err)) and err.max() <= tol:
+        return state
+    n0 = fun.N
+    for k in sizes:
+        n = k * n0
+        if max_intervals is not None and n > max_intervals:
+            break
+        new = solve(equidistribute(state[0].mesh, err, order, n), state[0], state[1])
+        if new[2]["success"]:
+            state = new
+            err = interval_defect(*new)
+            if err.max() <= tol:
+                break
+    return state
 
 
 # ---------------------------------------------------------------------------
