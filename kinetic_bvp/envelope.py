@@ -53,6 +53,7 @@ from . import incline as inc
 from . import io
 from . import model as mdl
 from . import rheology as rh
+from .status import Status
 
 #: Map labels of converged solutions, in the order of precedence used by :func:`classify`.
 CONVERGED_LABELS = ("chain_reaches_depth", "near_jamming", "dilute", "collisional_base", "dense")
@@ -243,8 +244,8 @@ def classify(sol, neighbour=None, near_jamming_tol: float = 1e-3) -> Diagnosis:
     m = {k: (v if k == "holdup" else math.nan) for k, v in m.items()}
     msg = getattr(sol, "message", "") or ""
     low = msg.lower()
-    if outcome == "continuation_failed":
-        label = "fold" if ("step" in low and "small" in low) or "fold" in low else "continuation_failed"
+    if outcome == Status.CONTINUATION_FAILED:
+        label = "fold" if ("step" in low and "small" in low) or "fold" in low else Status.CONTINUATION_FAILED
     elif outcome in FAILURE_LABELS:
         label = outcome
     else:
@@ -426,7 +427,7 @@ def load_solution(path, solver):
         s = Solution.from_mesh(theta, fun, H, solver, {"status": "loaded"})
     except (OSError, KeyError, ValueError, zipfile.BadZipFile):
         return None
-    s.converged, s.outcome = True, "converged"
+    s.converged, s.outcome = True, Status.CONVERGED
     return s
 
 
@@ -540,7 +541,7 @@ def existence_map(incl_grid, holdup_grid, restitution: float = 0.60, chain_const
                     continue
                 b = int(r["branch"])
                 rows[(k[0], k[1], b)] = r
-                if r["outcome"] == "converged":
+                if r["outcome"] == Status.CONVERGED:
                     s = load_solution(sol_dir / f"{k[0]}_{k[1]}_{b}.npz", solver)
                     if s is not None:
                         sols[(k[0], k[1], b)] = s
@@ -603,11 +604,11 @@ def existence_map(incl_grid, holdup_grid, restitution: float = 0.60, chain_const
         try:
             return solver.solve(th, warm=warm, cold_fallback=cold_fallback)
         except Exception as err:  # noqa: BLE001 - one point's crash must not stop the map
-            return Solution.failure(th, solver, "solver_error", f"{type(err).__name__}: {err}", math.nan)
+            return Solution.failure(th, solver, Status.SOLVER_ERROR, f"{type(err).__name__}: {err}", math.nan)
 
     def converged(i, j, b):
         r = rows.get((i, j, b))
-        return r is not None and r["outcome"] == "converged" and (i, j, b) in sols
+        return r is not None and r["outcome"] == Status.CONVERGED and (i, j, b) in sols
 
     def distinct(i, j, sol):
         for (a, c, k), s in sols.items():
@@ -641,7 +642,7 @@ def existence_map(incl_grid, holdup_grid, restitution: float = 0.60, chain_const
                     if sol.converged and not ok:
                         continue          # landed on a solution already recorded at this point
                     prev = rows.get((i, j, b))
-                    if ok or (b == 0 and (prev is None or prev["outcome"] != "converged")):
+                    if ok or (b == 0 and (prev is None or prev["outcome"] != Status.CONVERGED)):
                         record(i, j, b, sol, f"warm from {src}", neighbour=warm)
                     else:
                         write()           # the tried pair is state too
@@ -816,7 +817,7 @@ def _worker_main(conn, numerics_kw: dict, options_kw: dict, warm_radius: float, 
             try:
                 sol = sv.solve(th, warm=warm, cold_fallback=True)
             except Exception as err:  # noqa: BLE001 - reported as solver_error
-                sol = Solution.failure(th, sv, "solver_error",
+                sol = Solution.failure(th, sv, Status.SOLVER_ERROR,
                                        f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3)}",
                                        time.perf_counter() - t0)
             diag = classify(sol, warm)
@@ -828,7 +829,7 @@ def _worker_main(conn, numerics_kw: dict, options_kw: dict, warm_radius: float, 
         except Exception as err:  # noqa: BLE001
             row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
             row.update(case_expectation(case, mdl.ModelOptions(**options_kw)))
-            row.update(outcome="solver_error", label="solver_error", converged=False,
+            row.update(outcome=Status.SOLVER_ERROR, label=Status.SOLVER_ERROR, converged=False,
                        wall_time_s=time.perf_counter() - t0, start="",
                        reason=f"numerical: {type(err).__name__}: {err}", message=traceback.format_exc(limit=3))
         conn.send(("result", row))
@@ -929,8 +930,8 @@ class IsolatedRunner:
                             row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
                             row.update(case_expectation(case, mdl.ModelOptions(**self.options)))
                             how = "crashed" if dead and not late else f"exceeded the hard limit of {self.hard_s:g} s"
-                            row.update(outcome="hard_timeout" if late else "solver_error",
-                                       label="hard_timeout" if late else "solver_error", converged=False,
+                            row.update(outcome=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR,
+                                       label=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR, converged=False,
                                        wall_time_s=now - w["t0"], elapsed_s=now - w["t0"], start="",
                                        worker=w["proc"].pid,
                                        reason=f"the worker {how} (soft limit {self.soft_s:g} s) and was "

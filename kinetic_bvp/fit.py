@@ -87,6 +87,7 @@ from . import sensitivity as sens
 from .bvp.driver import refit
 from .bvp.mesh import MeshFunction, equidistribute
 from .solution import Solution, finite_or_none as _num
+from .status import Status
 
 #: Parameters that may be fitted (case-file key names).
 FREE_PARAMETERS = ("restitution", "chain_constant", "bumpiness", "top_pressure", "top_flux_coefficient")
@@ -466,7 +467,7 @@ def _solve_point(solver, spec: FitSpec, pt: Point, params: dict, warm, holdup=No
         holdup = float(np.clip(holdup + step, 0.5 * holdup, 2.0 * holdup))
         warm = sol
     else:
-        sol = Solution.failure(sol.theta, solver, "depth_not_matched",
+        sol = Solution.failure(sol.theta, solver, Status.DEPTH_NOT_MATCHED,
                                f"the hold-up giving H/d = {pt.H:g} was not found in 10 Newton steps "
                                f"(last H/d = {sol.H:.6g})", time.perf_counter() - t0)
     sol.wall_time_s = time.perf_counter() - t0      # all the solves of this point
@@ -491,7 +492,7 @@ def solve_points(solver, spec: FitSpec, params: dict, warm_from=None, holdups=No
         try:
             sol = _solve_point(solver, spec, pt, params, warm, None if holdups is None else holdups[i])
         except Exception as err:  # one point's crash must not lose the others
-            sol = Solution.failure(spec.theta(pt, params, pt.holdup or 1.0), solver, "solver_error",
+            sol = Solution.failure(spec.theta(pt, params, pt.holdup or 1.0), solver, Status.SOLVER_ERROR,
                                    f"{type(err).__name__}: {err}", math.nan)
         sols[i] = sol
         if echo:
@@ -1068,7 +1069,7 @@ def _resolve_fitted(solver, spec, fitted, res, warm_sols, echo):
             if not sol.converged:
                 sol = solver.solve(theta, warm=warm_sols[i], cold_fallback=True)
         except Exception as err:  # one case's crash must not lose the others
-            sol = Solution.failure(theta, solver, "solver_error", f"{type(err).__name__}: {err}", math.nan)
+            sol = Solution.failure(theta, solver, Status.SOLVER_ERROR, f"{type(err).__name__}: {err}", math.nan)
         final.append(sol)
         echo(f"  fitted {pt.id}: {sol.outcome}" + (f" H/d = {sol.H:.6g} U = {sol.U:.6g} (NLP: {cs['U']:.6g})"
                                                   if sol.converged else f": {sol.message}"))
@@ -1117,7 +1118,7 @@ def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
         if all(math.isclose(cmp_params[k], init[k], rel_tol=1e-12) for k in FREE_PARAMETERS):
             cmp_sols = starts
     if failed:
-        result.update(outcome="no_start", message=(
+        result.update(outcome=Status.NO_START, message=(
             f"no verified steady solution was found at the initial parameters for {len(failed)} of "
             f"{len(spec.points)} point(s): "
             + "; ".join(f"{p.id}: {s.outcome}: {s.message.rstrip('.')}" for p, s in zip(spec.points, starts)
@@ -1160,7 +1161,7 @@ def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
         echo(f"  IPOPT: {res['status']} in {res['iterations']} iterations, {len(res['stages'])} stage(s) "
              f"({res['wall_time_s']:.2f} s): " + _params_text(res["params"]))
         if not res["success"]:
-            result.update(outcome="fit_failed", message=(
+            result.update(outcome=Status.FIT_FAILED, message=(
                 f"IPOPT did not converge on the joint NLP ({res['status']}, {res['iterations']} iterations): "
                 + ("it found no parameters inside the bounds at which every case has a steady solution; "
                    if "Infeasible" in res["status"] or "Restoration" in res["status"] else "")
@@ -1177,7 +1178,7 @@ def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
         info["max_U_gap_over_sigma"] = float(max(gap)) if gap else None
         bad = [p.id for p, s in zip(spec.points, final) if not s.converged]
         if bad:
-            result.update(outcome="not_verified", message=(
+            result.update(outcome=Status.NOT_VERIFIED, message=(
                 f"at the parameters IPOPT found ({_params_text(res['params'])}), {len(bad)} case(s) have no "
                 f"verified steady solution by the normal solver path: {', '.join(bad)}; no fitted values are "
                 "reported."))
@@ -1240,7 +1241,7 @@ def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
                     f"{ratio:.3g} standard deviations (fit.stationarity = {opt['stationarity']:g}): the fit meshes "
                     "do not resolve the cases well enough; raise fit.max_passes or tighten numerics.defect_tol")
     outcome = ("at_bound" if at_bound else "not_identifiable" if not cv["identifiable"]
-               else "not_stationary" if ratio > opt["stationarity"] else "converged")
+               else Status.NOT_STATIONARY if ratio > opt["stationarity"] else Status.CONVERGED)
     result.update(outcome=outcome, message=("; ".join(msgs) + "." if msgs else
                                             f"converged: {_params_text(res['params'])}; every case re-solved and "
                                             f"verified at the fitted parameters ({len(passes)} pass(es))"))
@@ -1345,4 +1346,4 @@ def run_fit_file(path, outdir, overrides=(), echo=print) -> int:
     wrote = ["points.csv"] + (["fit.png"] if "figure_error" not in res else [])
     echo(f"wrote {Path(outdir) / 'fit.json'}, " + ", ".join(wrote)
          + (f" (no fit.png: {res['figure_error']})" if "figure_error" in res else ""))
-    return 0 if res["outcome"] in ("converged", "at_bound") else 1
+    return 0 if res["outcome"] in (Status.CONVERGED, Status.AT_BOUND) else 1

@@ -43,6 +43,7 @@ import numpy as np
 from . import backend as bk
 from .constitutive import NU_SINGULAR, SQRT_PI, TORQUATO_COEFFICIENT, J_viscosity_dense
 from .rheology import G_core_from_stress_ratio
+from .status import Status
 
 # ---------------------------------------------------------------------------
 # Parameters of the paper's Fig. 3 and reference data (NOTES.md)
@@ -72,7 +73,7 @@ FIGURE3_WIDTHS = (20.0, 100.0, 600.0)
 #: see :func:`exact_G_quadrature_error` and the tests).
 N_QUADRATURE = 48
 
-OUTCOMES = ("converged", "no_flow", "beyond_dense_limit", "quadrature_unconverged")
+OUTCOMES = (Status.CONVERGED, Status.NO_FLOW, Status.BEYOND_DENSE_LIMIT, Status.QUADRATURE_UNCONVERGED)
 
 
 class HeapInputError(ValueError):
@@ -83,7 +84,7 @@ class HeapInputError(ValueError):
     failure class reported by :func:`solve_heap` with ``on_invalid='report'``).
     """
 
-    def __init__(self, key, value, allowed, reason, outcome="invalid_input"):
+    def __init__(self, key, value, allowed, reason, outcome=Status.INVALID_INPUT):
         self.key, self.value, self.allowed, self.outcome = key, value, allowed, outcome
         super().__init__(f"{key} = {value!r} is out of range; allowed: {allowed}. {reason}")
 
@@ -337,14 +338,14 @@ def check_heap_inputs(inclination_deg, width_over_d, mu_w=MU_W_PAPER, alpha=ALPH
             "inclination_deg", inclination_deg, allowed,
             f"tan(theta) = {t:.4f} <= alpha = {alpha}: the base stress ratio alpha is not "
             f"exceeded, so there is no flow (eq. 50 gives H/W = (tan(theta) - alpha)/mu_w <= 0).",
-            outcome="no_flow")
+            outcome=Status.NO_FLOW)
     if t > tmax:
         raise HeapInputError(
             "inclination_deg", inclination_deg, allowed,
             f"tan(theta) = {t:.4f} exceeds the limit of eq. (57), tan(theta_max) = {tmax:.4f} "
             f"(e = {restitution}): the chain length at the free surface, where S/p = tan(theta), "
             f"would be shorter than one diameter and the dense theory does not apply there "
-            f"(a dilute layer would sit on top).", outcome="beyond_dense_limit")
+            f"(a dilute layer would sit on top).", outcome=Status.BEYOND_DENSE_LIMIT)
 
 
 def _real_or_nan(value):
@@ -386,7 +387,7 @@ def solve_heap(inclination_deg, width_over_d, mu_w=MU_W_PAPER, alpha=ALPHA_PAPER
     try:
         check_heap_inputs(inclination_deg, width_over_d, mu_w, alpha, e, c)
     except HeapInputError as err:
-        if on_invalid == "raise" or err.outcome not in ("no_flow", "beyond_dense_limit"):
+        if on_invalid == "raise" or err.outcome not in (Status.NO_FLOW, Status.BEYOND_DENSE_LIMIT):
             raise
         result.update(outcome=err.outcome, message=str(err))
         return result
@@ -398,9 +399,9 @@ def solve_heap(inclination_deg, width_over_d, mu_w=MU_W_PAPER, alpha=ALPHA_PAPER
     U = float(depth_averaged_velocity(H, t, alpha, mu_w, HW, e, c, G=Gb))
     U_ex = float(depth_averaged_velocity_exact_G(H, t, alpha, mu_w, HW, e, c, n_quadrature))
     qerr = float(exact_G_quadrature_error(t, alpha, mu_w, HW, e, c, n_quadrature))
-    outcome, message = "converged", "ok"
+    outcome, message = Status.CONVERGED, "ok"
     if not (qerr < 1e-10 and math.isfinite(U_ex)):
-        outcome = "quadrature_unconverged"
+        outcome = Status.QUADRATURE_UNCONVERGED
         message = (f"exact-G quadrature with n = {n_quadrature} changes by {qerr:.2e} "
                    f"(relative) when n is doubled; increase n_quadrature")
     result.update(

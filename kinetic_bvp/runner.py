@@ -16,6 +16,7 @@ import numpy as np
 from . import config as cfg
 from . import io
 from . import model as mdl
+from .status import Status
 
 # Solution, InclineSolver and Numerics (and with them CasADi) are imported on first use, so that
 # heap cases and the CLI's checks stay numpy-only; ``runner.InclineSolver`` etc. still work.
@@ -94,7 +95,7 @@ def solve_incline_cases(cases: list[dict], cache: dict | None = None, progress=N
                 try:
                     sol = sv.solve(cfg.theta_of(case), warm=start, cold_fallback=warm is None)
                 except Exception as err:  # one case's crash must not lose the others
-                    sol = Solution.failure(cfg.theta_of(case), sv, "solver_error", internal_error_text(err),
+                    sol = Solution.failure(cfg.theta_of(case), sv, Status.SOLVER_ERROR, internal_error_text(err),
                                            math.nan)
                 if sol.converged:
                     warm = sol
@@ -156,12 +157,12 @@ def run_heap_case(case: dict) -> dict:
                                   alpha=case["yield_ratio"], restitution=case["restitution"],
                                   chain_constant=case["chain_constant"], on_invalid="report")
     except ValueError as err:
-        res = {"outcome": getattr(err, "outcome", "invalid_input"), "message": str(err)}
+        res = {"outcome": getattr(err, "outcome", Status.INVALID_INPUT), "message": str(err)}
     except Exception as err:  # noqa: BLE001 - reported like a failed case, never a traceback
-        res = {"outcome": "solver_error", "message": internal_error_text(err)}
+        res = {"outcome": Status.SOLVER_ERROR, "message": internal_error_text(err)}
     res = {k: (float(v) if isinstance(v, (np.floating, float)) and math.isfinite(v) else
                (None if isinstance(v, (np.floating, float)) else v)) for k, v in res.items()}
-    res["converged"] = res.get("outcome") == "converged"
+    res[Status.CONVERGED] = res.get("outcome") == Status.CONVERGED
     res["case"] = case
     return res
 

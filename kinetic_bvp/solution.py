@@ -9,6 +9,7 @@ import numpy as np
 from . import incline as inc
 from . import model as mdl
 from .bvp.mesh import MeshFunction
+from .status import Status
 
 PROFILE_COLUMNS = ("y_over_d", "u", "nu", "T", "S", "p", "Q", "L_over_d", "V")
 
@@ -45,7 +46,7 @@ class Solution:
         self.U = math.nan
         self.profiles: dict = {}
         self.converged = False
-        self.outcome = "not_run"
+        self.outcome = Status.NOT_RUN
         self.message = ""
         self.checks = Checks()
         self.failed_checks: tuple = ()      # names of the verification checks that failed (finalize)
@@ -126,7 +127,7 @@ class Solution:
         tol = self.solver.numerics.verify_tol
         c = self.checks
         if not st.get("success", False):
-            self.outcome = "solver_failed"
+            self.outcome = Status.SOLVER_FAILED
             tried = ", ".join(f"{a[0]}: {a[1]}" for a in st.get("attempts", [])) or st.get("status")
             self.message = (f"the solver did not converge ({tried}) after {st.get('iterations')} iterations; "
                             f"largest residual {c.nlp_residual:.2e} in {c.worst}. Try a warm start from a "
@@ -152,14 +153,14 @@ class Solution:
             names.append("physical_range")
         self.failed_checks = tuple(names)
         if failed:
-            self.outcome = "not_verified"
+            self.outcome = Status.NOT_VERIFIED
             hint = ("a tighter numerics.ipopt_tol" if any(f.startswith(("nlp_", "boundary_")) for f in failed)
                     else "more mesh intervals (numerics.intervals) or a tighter numerics.defect_tol")
             self.message = (f"the solver ({st.get('method')}) converged but the solution failed verification: "
                             + "; ".join(failed) + f". Try {hint}.")
             return
         self.converged = True
-        self.outcome = "converged"
+        self.outcome = Status.CONVERGED
         self.message = (f"converged and verified in {st.get('iterations_total', st.get('iterations'))} "
                         f"iterations ({st.get('method')}) on {self.fun.N} intervals (defect {c.defect:.1e}, "
                         f"pressure balance {c.pressure_balance:.1e})")

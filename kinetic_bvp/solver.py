@@ -43,6 +43,7 @@ from .bvp.error import DefectControl, relative_defect
 from .bvp.mesh import MeshFunction, graded_mesh, halved, mesh_nodes
 from .bvp.newton import SolvePolicy, Workspace, wall_budget
 from .solution import Solution
+from .status import Status
 
 
 @dataclass(frozen=True)
@@ -388,7 +389,7 @@ class InclineSolver:
         if warm is not None:
             fun, H, cst, cont_path = self.continuation(warm.theta, warm, theta)
             if fun is None and cst["status"].startswith("time limit"):
-                return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                return Solution.failure(theta, self, Status.TIME_LIMIT, self._time_limit_message(
                     f"continuation from the converged neighbour reached path parameter "
                     f"{cst.get('reached', 0.0):.3f} of 1"), time.perf_counter() - t_start)
             if fun is None:
@@ -399,7 +400,7 @@ class InclineSolver:
                            "between the two cases, so no steady solution is connected to it here"
                            if cst["status"] == "step too small" else f"{cst['status']}")
                     return Solution.failure(
-                        theta, self, "continuation_failed",
+                        theta, self, Status.CONTINUATION_FAILED,
                         f"continuation from the converged neighbour ({math.degrees(P['inclination_rad']):g} deg, "
                         f"hold-up {P['holdup']:g}) reached path parameter {reached:.3f} of 1 in "
                         f"{len(cont_path)} steps and stopped: {why}. Try a cold start (run the case alone) "
@@ -424,7 +425,7 @@ class InclineSolver:
                 if time.perf_counter() > self._deadline:
                     if hopeless is not None:
                         return self._hopeless_failure(theta, tried, hopeless, t_start)
-                    return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                    return Solution.failure(theta, self, Status.TIME_LIMIT, self._time_limit_message(
                         "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
                 what = "dense-core guess" if how == "guess" else "shooting"
                 try:
@@ -433,7 +434,7 @@ class InclineSolver:
                     tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}): stopped by the time limit")
                     if hopeless is not None:
                         return self._hopeless_failure(theta, tried, hopeless, t_start)
-                    return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                    return Solution.failure(theta, self, Status.TIME_LIMIT, self._time_limit_message(
                         "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
                 if a is None:
                     tried.append(f"{what} at ({incl:g} deg, hold-up {hold:g}): "
@@ -467,10 +468,10 @@ class InclineSolver:
                 return self._hopeless_failure(theta, tried, hopeless, t_start)
             if fun is None and time.perf_counter() > self._deadline:
                 # the last start was cut short by the limit: not evidence that none exists
-                return Solution.failure(theta, self, "time_limit", self._time_limit_message(
+                return Solution.failure(theta, self, Status.TIME_LIMIT, self._time_limit_message(
                     "cold start: " + "; ".join(tried)), time.perf_counter() - t_start)
             if fun is None:
-                return Solution.failure(theta, self, "no_start",
+                return Solution.failure(theta, self, Status.NO_START,
                                         "no starting solution: " + "; ".join(tried) + ". The case may have "
                                         "no steady solution connected to these thin flows (the volume "
                                         "fraction reaching 0.60, or a fold in the hold-up); try a warm start "
@@ -482,7 +483,7 @@ class InclineSolver:
         sol.finalize()
         sol = self._refine_unverified(theta, sol, st)
         if not sol.converged and (st.get("time_limit") or time.perf_counter() > self._deadline):
-            sol.outcome = "time_limit"
+            sol.outcome = Status.TIME_LIMIT
             sol.message = self._time_limit_message(f"the solve stopped on {sol.fun.N} intervals; "
                                                    + sol.message)
         sol.wall_time_s = time.perf_counter() - t_start      # verification included
@@ -504,7 +505,7 @@ class InclineSolver:
         shots = "; ".join(tried) or "no start was tried"
         if ex.get("thin"):
             return Solution.failure(
-                theta, self, "no_start",
+                theta, self, Status.NO_START,
                 f"no steady solution found: {ex['text']}. Within the budget of {HOPELESS_COLD_START_S:g} s for such "
                 f"cases no start converged: {shots}.", time.perf_counter() - t_start)
         homog = ex.get("homogeneous_max_inclination_deg")
@@ -516,7 +517,7 @@ class InclineSolver:
                          "volume fraction a homogeneous shear at S/p = tan(theta) produces more fluctuation energy "
                          "than collisions dissipate.")
         return Solution.failure(
-            theta, self, "no_start",
+            theta, self, Status.NO_START,
             f"no steady solution found: {ex['text']}.{extra} The dense-flow starts were therefore not tried, "
             f"and shooting for a dilute flow (budget {HOPELESS_COLD_START_S:g} s) found none: {shots}.",
             time.perf_counter() - t_start)
@@ -531,7 +532,7 @@ class InclineSolver:
         halved, up to ``max_halvings`` times while time and ``max_intervals`` allow.  The
         first verified solution is returned, else the last one, still ``not_verified``, with
         the halvings tried added to its message."""
-        if sol.outcome != "not_verified" or not st.get("success"):
+        if sol.outcome != Status.NOT_VERIFIED or not st.get("success"):
             return sol
         failed = set(getattr(sol, "failed_checks", ()))
         if not failed or not failed <= set(self.DISCRETISATION_CHECKS):

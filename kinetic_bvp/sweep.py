@@ -50,6 +50,7 @@ import yaml
 
 from . import config as cfg
 from . import io
+from .status import Status
 
 SUMMARY = "summary.json"
 RESULT_COLUMNS = ("holdup", "inclination_deg", "H_over_d", "U_over_sqrt_gd", "flow_rate", "iterations",
@@ -303,7 +304,7 @@ def write_case(folder: Path, case: dict, h: str, inputs: dict, sol=None, heap_re
 
 def _error_summary(case: dict, err: BaseException) -> dict:
     return {"holdup": case.get("holdup"), "inclination_deg": case.get("inclination_deg"),
-            "converged": False, "outcome": "error",
+            Status.CONVERGED: False, "outcome": Status.ERROR,
             "message": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc(limit=5),
             "case": case}
 
@@ -368,7 +369,7 @@ class _LinePrinter:
 
     def update(self, label, outcome):
         self.n += 1
-        self.failed += outcome != "converged"
+        self.failed += outcome != Status.CONVERGED
         el = time.perf_counter() - self.t0
         eta = el / self.n * (self.total - self.n) if self.n else math.nan
         print(f"[{self.n}/{self.total}] {label}: {outcome} | failed {self.failed} | elapsed {el:.1f} s | "
@@ -384,7 +385,7 @@ class _TqdmBar:
         self.bar, self.failed = tqdm(total=total, unit="case", file=sys.stderr), 0
 
     def update(self, label, outcome):
-        self.failed += outcome != "converged"
+        self.failed += outcome != Status.CONVERGED
         self.bar.set_postfix_str(f"failed {self.failed}")
         self.bar.update(1)
 
@@ -527,13 +528,13 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
     for c in cases:
         s = read_summary(outdir / "cases" / c.folder_name)
         if s is not None and (s.get("sweep") or {}).get("hash") == c.hash and \
-                not (retry_failed and s.get("outcome") != "converged"):
+                not (retry_failed and s.get("outcome") != Status.CONVERGED):
             res.rows[c.hash] = _row_from_summary(s, c.hash)
             res.skipped += 1
             echo(f"skipped {c.folder_name} ({c.label}): {s.get('outcome')} in an earlier run")
         else:
             todo.append(c)
-    res.failed = sum(r.get("outcome") != "converged" for r in res.rows.values())
+    res.failed = sum(r.get("outcome") != Status.CONVERGED for r in res.rows.values())
     write_results(outdir, cases, res.rows)
     chains: dict[str, list[SweepCase]] = {}
     for c in todo:
@@ -555,7 +556,7 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
         del pending[c.hash]
         res.rows[c.hash] = row
         res.computed += 1
-        res.failed += row.get("outcome") != "converged"
+        res.failed += row.get("outcome") != Status.CONVERGED
         write_results(outdir, cases, res.rows)
         bar.update(c.label, row.get("outcome"))
 
