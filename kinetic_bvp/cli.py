@@ -18,14 +18,14 @@ import sys
 import time
 from pathlib import Path
 
-from . import config as cfg
-from . import io as kio
+from .io import config as cfg
+from .io import files as kio
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
 def _cmd_run(args) -> int:
-    from .runner import run_file
+    from .studies.runner import run_file
     failures = run_file(args.case, args.output, args.set, plots=args.plots, sensitivities=args.sensitivities)
     if failures:
         print(f"{failures} case(s) failed; see the summary.json files in {args.output}", file=sys.stderr)
@@ -33,8 +33,9 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_figures(args) -> int:
-    from . import figures, io
-    from .runner import solve_incline_cases, write_incline_result
+    from .scenes.incline import figures
+    from .io import files as io
+    from .studies.runner import solve_incline_cases, write_incline_result
     cdir = Path(args.configs)
     if not cdir.is_dir():
         raise cfg.CaseError(f"--configs {args.configs}: not a folder (it holds the fig1_*.yaml cases)")
@@ -71,7 +72,7 @@ def _cmd_figures(args) -> int:
                                           "outcome", "wall_time_s"], rows)
     print("wrote", figures.figure1(by_angle, out / "fig1_U_vs_H.png"))
     print("wrote", figures.figure2(by_angle, out / "fig2_nu_profiles.png"))
-    from . import heap_figures
+    from .scenes.heap import figures as heap_figures
     kw = {}
     if hc is not None:             # the material and walls of the shipped heap scene
         kw = {"mu_w": hc["sidewall_friction"], "alpha": hc["yield_ratio"],
@@ -90,7 +91,7 @@ def _cmd_figures(args) -> int:
 
 def _cmd_sweep(args) -> int:
     import signal
-    from .sweep import run_sweep
+    from .studies.sweep import run_sweep
 
     def on_term(signum, frame):          # SIGTERM: stop workers like Ctrl-C
         raise KeyboardInterrupt
@@ -117,13 +118,13 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_jacobian(args) -> int:
-    from .jacobian import run_jacobian
+    from .studies.jacobian import run_jacobian
     rep = run_jacobian(args.case, args.output, overrides=args.set, at=args.at, dense_limit=args.dense_limit)
     return 0 if rep.get("ok", True) else 1
 
 
 def _cmd_fit(args) -> int:
-    from .fit import run_fit_file
+    from .studies.fit import run_fit_file
     return run_fit_file(args.spec, args.output, args.set)
 
 

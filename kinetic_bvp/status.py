@@ -12,7 +12,7 @@ from enum import Enum
 class Status(str, Enum):
     """Outcome of a case; :attr:`meaning` says what it states, :attr:`ok` whether it is a result."""
 
-    # incline (kinetic_bvp.solver, kinetic_bvp.solution)
+    # incline (kinetic_bvp.scenes.incline.solver, kinetic_bvp.scenes.incline.solution)
     NOT_RUN = "not_run"
     CONVERGED = "converged"
     SOLVER_FAILED = "solver_failed"
@@ -21,12 +21,12 @@ class Status(str, Enum):
     NO_START = "no_start"
     TIME_LIMIT = "time_limit"
     SOLVER_ERROR = "solver_error"
-    # heap (kinetic_bvp.heap)
+    # heap (kinetic_bvp.scenes.heap.theory)
     NO_FLOW = "no_flow"
     BEYOND_DENSE_LIMIT = "beyond_dense_limit"
     QUADRATURE_UNCONVERGED = "quadrature_unconverged"
     INVALID_INPUT = "invalid_input"
-    # studies: a fit's optimum (kinetic_bvp.fit), a sweep's or envelope's worker (sweep, envelope)
+    # studies: a fit's optimum (kinetic_bvp.studies.fit), a sweep's or envelope's worker (sweep, envelope)
     AT_BOUND = "at_bound"
     NOT_STATIONARY = "not_stationary"
     FIT_FAILED = "fit_failed"

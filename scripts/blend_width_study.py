@@ -15,10 +15,10 @@ import time
 from pathlib import Path
 
 
-from kinetic_bvp import incline as inc  # noqa: E402
-from kinetic_bvp import io  # noqa: E402
-from kinetic_bvp.model import ModelOptions  # noqa: E402
-from kinetic_bvp.solver import InclineSolver, Numerics  # noqa: E402
+from kinetic_bvp.scenes.incline import problem as inc  # noqa: E402
+from kinetic_bvp.io import files as io  # noqa: E402
+from kinetic_bvp.physics.model import ModelOptions  # noqa: E402
+from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics  # noqa: E402
 
 CASES = [(22.0, 8.0), (25.0, 8.0), (28.0, 8.0)]
 STUDIES = {

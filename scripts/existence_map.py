@@ -2,7 +2,7 @@
 
 For the paper's material (e = 0.60, c = 0.50, psi = pi/3) by default: a grid of inclinations
 18..35 deg and log-spaced hold-ups 1..100, walked by continuation from the dense 22-deg flow
-(:func:`kinetic_bvp.envelope.existence_map`), other steady solutions found by shooting at thin
+(:func:`kinetic_bvp.studies.envelope.existence_map`), other steady solutions found by shooting at thin
 hold-ups and followed over the grid.  Writes ``OUT/existence_map.csv`` (resumable: a rerun
 skips the points done), ``OUT/existence_map.png`` and, with ``--docs``, a small copy at
 ``docs/img/existence_map.png``.
@@ -26,8 +26,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from kinetic_bvp import envelope as env  # noqa: E402
-from kinetic_bvp import io  # noqa: E402
+from kinetic_bvp.studies import envelope as env  # noqa: E402
+from kinetic_bvp.io import files as io  # noqa: E402
 
 STYLE = {  # label -> (colour, marker, legend text)
     "dense": ("#1a9641", "o", "dense core"),
@@ -123,7 +123,7 @@ def main(argv=None):
     csv_path = out / "existence_map.csv"
     t0 = time.perf_counter()
     if not a.plot_only:
-        from kinetic_bvp.solver import InclineSolver, Numerics
+        from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics
         incl = np.linspace(a.inclination[0], a.inclination[1], int(a.inclination[2]))
         hold = np.geomspace(a.holdup[0], a.holdup[1], int(a.holdup[2]))
         hold = [float(f"{h:.4g}") for h in hold]

@@ -32,7 +32,7 @@ Usage::
                                                                     # tree (e.g. a `git archive`)
 
 The CSV (``OUTDIR/results.csv``) has one row per entry.  The module can be imported (see
-``tests/test_malformed_corpus.py``): :data:`ENTRIES`, :func:`run_entry`, :func:`classify`.
+``tests/interface/test_malformed_corpus.py``): :data:`ENTRIES`, :func:`run_entry`, :func:`classify`.
 """
 from __future__ import annotations
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 
 
-from kinetic_bvp import config as cfg  # noqa: E402
-from kinetic_bvp import io  # noqa: E402
-from kinetic_bvp.runner import solve_incline_cases, solver_for  # noqa: E402
-from kinetic_bvp.solution import Solution  # noqa: E402
+from kinetic_bvp.io import config as cfg  # noqa: E402
+from kinetic_bvp.io import files as io  # noqa: E402
+from kinetic_bvp.studies.runner import solve_incline_cases, solver_for  # noqa: E402
+from kinetic_bvp.scenes.incline.solution import Solution  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

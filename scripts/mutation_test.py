@@ -67,37 +67,45 @@ IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache", ".hypot
 # time: test_fuzz_cli (~40 s, uses io/config), test_envelope (~35 s, uses rheology),
 # test_malformed_corpus; add them with --tests when a module's survivors point there.
 TESTS = {
-    "backend.py": ["test_backend", "test_derivations", "test_boundary_independent"],
-    "baseline.py": ["test_baseline_checks", "test_baseline"],
+    "physics/backend.py": ["test_backend", "test_derivations", "test_boundary_independent"],
+    "studies/baseline.py": ["test_baseline_checks", "test_baseline"],
     "bvp/solve.py": ["test_bvp_solve", "test_stiff"],
-    "boundary.py": ["test_boundary_independent", "test_config", "test_backend", "test_derivations"],
+    "physics/boundary.py": ["test_boundary_independent", "test_config", "test_backend", "test_derivations"],
     "cli.py": ["test_cli_checks", "test_commands", "test_outcomes", "test_inputs", "test_incline"],
-    "collocation.py": ["test_collocation_layout", "test_collocation", "test_incline",
+    "bvp/collocation.py": ["test_collocation_layout", "test_collocation", "test_incline",
                        "test_ivp_independent"],
-    "config.py": ["test_ranges", "test_case_files", "test_config", "test_inputs"],
-    "constitutive.py": ["test_derivations", "test_backend", "test_boundary_independent",
+    "io/config.py": ["test_ranges", "test_case_files", "test_config", "test_inputs"],
+    "physics/constitutive.py": ["test_derivations", "test_backend", "test_boundary_independent",
                         "test_ivp_independent", "test_heap"],
-    "envelope.py": ["test_envelope_checks", "test_envelope"],
-    "figures.py": ["test_figure_content", "test_figure_checks", "test_commands"],
-    "fit.py": ["test_fit_checks", "test_fit", "test_sensitivity"],
-    "guess.py": ["test_guess_independent", "test_guess", "test_incline", "test_ivp_independent"],
-    "heap.py": ["test_heap", "test_inputs", "test_outcomes"],
-    "heap_figures.py": ["test_heap_figures_checks", "test_heap", "test_commands"],
-    "incline.py": ["test_transform", "test_incline", "test_ivp_independent"],
-    "io.py": ["test_io", "test_inputs", "test_sweep", "test_incline", "test_commands"],
-    "jacobian.py": ["test_jacobian_checks", "test_jacobian"],
-    "model.py": ["test_material_independent", "test_derivations", "test_backend",
+    "studies/envelope.py": ["test_envelope_checks", "test_envelope"],
+    "scenes/incline/figures.py": ["test_figure_content", "test_figure_checks", "test_commands"],
+    "studies/fit.py": ["test_fit_checks", "test_fit", "test_sensitivity"],
+    "scenes/incline/starts.py": ["test_guess_independent", "test_guess", "test_incline", "test_ivp_independent"],
+    "scenes/heap/theory.py": ["test_heap", "test_inputs", "test_outcomes"],
+    "scenes/heap/figures.py": ["test_heap_figures_checks", "test_heap", "test_commands"],
+    "scenes/incline/problem.py": ["test_transform", "test_incline", "test_ivp_independent"],
+    "io/files.py": ["test_io", "test_inputs", "test_sweep", "test_incline", "test_commands"],
+    "studies/jacobian.py": ["test_jacobian_checks", "test_jacobian"],
+    "physics/model.py": ["test_material_independent", "test_derivations", "test_backend",
                  "test_boundary_independent", "test_ivp_independent", "test_incline"],
-    "reference.py": ["test_reference", "test_figure_content"],
-    "rheology.py": ["test_derivations", "test_backend", "test_ivp_independent", "test_heap",
+    "physics/reference.py": ["test_reference", "test_figure_content"],
+    "physics/rheology.py": ["test_derivations", "test_backend", "test_ivp_independent", "test_heap",
                     "test_incline"],
-    "runner.py": ["test_runner_checks", "test_outcomes", "test_commands"],
-    "sensitivity.py": ["test_sensitivity_checks", "test_sensitivity"],
-    "solution.py": ["test_incline", "test_guards", "test_ivp_independent", "test_solution_io"],
-    "solver.py": ["test_solver_control", "test_solver_paths", "test_incline", "test_guards",
+    "studies/runner.py": ["test_runner_checks", "test_outcomes", "test_commands"],
+    "scenes/incline/sensitivity.py": ["test_sensitivity_checks", "test_sensitivity"],
+    "scenes/incline/solution.py": ["test_incline", "test_guards", "test_ivp_independent", "test_solution_io"],
+    "scenes/incline/solver.py": ["test_solver_control", "test_solver_paths", "test_incline", "test_guards",
                   "test_ivp_independent", "test_collocation", "test_outcomes"],
-    "stiff.py": ["test_stiff_parts", "test_stiff"],
-    "sweep.py": ["test_sweep_rules", "test_inputs", "test_sweep", "test_outcomes"],
+    "bvp/driver.py": ["test_stiff_parts", "test_stiff", "test_solver_control"],
+    "bvp/error.py": ["test_stiff_parts", "test_stiff", "test_solver_control"],
+    "bvp/mesh.py": ["test_stiff_parts", "test_collocation", "test_solver_control"],
+    "bvp/newton.py": ["test_solver_control", "test_stiff_parts", "test_stiff"],
+    "bvp/continuation.py": ["test_stiff_parts", "test_solver_control", "test_solver_paths"],
+    "bvp/problems.py": ["test_stiff", "test_stiff_parts", "test_bvp_solve"],
+    "bvp/result.py": ["test_bvp_solve", "test_stiff_parts"],
+    "bvp/problem.py": ["test_collocation_layout", "test_collocation", "test_stiff_parts"],
+    "status.py": ["test_status", "test_outcomes"],
+    "studies/sweep.py": ["test_sweep_rules", "test_inputs", "test_sweep", "test_outcomes"],
 }
 
 MESSAGE_NAMES = {"msg", "message", "messages", "shown", "why", "where", "reason", "hint", "note",
@@ -1079,9 +1087,9 @@ def main(argv=None):
                 return not (args.retest_survived and row["status"] == "survived")
 
             todo = [m for m in ms if not finished(m)]
-            tests = [f"tests/{t}.py" for t in (args.tests.split(",") if args.tests else
-                                                 TESTS.get(module, []))
-                     if (snapshot / "tests" / f"{t}.py").exists()]
+            tests = [f.relative_to(snapshot).as_posix()
+                     for t in (args.tests.split(",") if args.tests else TESTS.get(module, []))
+                     for f in sorted((snapshot / "tests").rglob(f"{t}.py"))]     # tests/<layer>/
             if not tests:
                 print(f"{module}: no test subset mapped; skipped (give --tests)")
                 continue

@@ -4,7 +4,7 @@ failed with a named outcome and message, none running past a hard per-case limit
 Cases are drawn (seeded, reproducible) uniformly in inclination 18-35 deg, restitution
 0.30-0.95, chain_constant 0.2-1.0, bumpiness pi/12-pi/2 and log-uniformly in hold-up 1-100.
 They are ordered along a greedy nearest-neighbour tour of the normalised parameter space
-and solved by :class:`kinetic_bvp.envelope.IsolatedRunner` in worker processes: each worker
+and solved by :class:`kinetic_bvp.studies.envelope.IsolatedRunner` in worker processes: each worker
 warm-starts a case from the nearest converged case it has solved (distance <= --warm-radius,
 continuation with a cold fallback), under the solver's soft limit (numerics.time_limit_s)
 and a hard limit after which the worker is killed and replaced.  The results CSV is
@@ -30,8 +30,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from kinetic_bvp import envelope as env  # noqa: E402
-from kinetic_bvp import io  # noqa: E402
+from kinetic_bvp.studies import envelope as env  # noqa: E402
+from kinetic_bvp.io import files as io  # noqa: E402
 
 COLUMNS = ("id",) + env.CASE_KEYS + ("outcome", "label", "converged", "H_over_d", "U_over_sqrt_gd", "nu_max",
                                      "nu_base", "L_max", "wall_time_s", "elapsed_s", "solver_time_s", "start",

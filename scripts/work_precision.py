@@ -16,7 +16,7 @@ Sections (each writes a CSV in the output folder, prints a markdown table, and
    on the same mesh, then the solve) and cold (a fresh solver: symbolic build +
    the package's cold start from the dense-core guess with continuation, on the
    graded initial mesh of N intervals, no refinement).
-3. baseline: scipy.integrate.solve_bvp on the same model (kinetic_bvp.baseline),
+3. baseline: scipy.integrate.solve_bvp on the same model (kinetic_bvp.studies.baseline),
    tol 1e-2 .. 1e-8, warm from the neighbouring hold-up's solution and cold from the
    same dense-core guess, on the same cases in the same run.
 4. defaults: the adaptive solver (what a user runs) for candidate numerics,
@@ -43,11 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetic_bvp import incline as inc
-from kinetic_bvp import model as mdl
+from kinetic_bvp.scenes.incline import problem as inc
+from kinetic_bvp.physics import model as mdl
 from kinetic_bvp.bvp.mesh import MeshFunction
-from kinetic_bvp.solver import InclineSolver, Numerics
-from kinetic_bvp.solution import Solution
+from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics
+from kinetic_bvp.scenes.incline.solution import Solution
 
 ROOT = Path(__file__).resolve().parent.parent
 CASES = {22.0: (3.0, 10.0, 24.0), 25.0: (3.0, 10.0, 24.0), 28.0: (6.0, 10.0, 24.0)}
@@ -234,10 +234,10 @@ def _line(r):
 # 3. baseline
 # ---------------------------------------------------------------------------
 def run_baseline(base, refs, neighbours, rows, tols, repeats, cold_cases):
-    from kinetic_bvp import baseline as bl
-    from kinetic_bvp import guess as gs
+    from kinetic_bvp.studies import baseline as bl
+    from kinetic_bvp.scenes.incline import starts as gs
     from kinetic_bvp.bvp.mesh import mesh_nodes
-    from kinetic_bvp.solver import graded_mesh
+    from kinetic_bvp.scenes.incline.solver import graded_mesh
     for (incl, hold), ref in refs.items():
         th = theta_of(incl, hold)
         nb = neighbours[(incl, hold)]
@@ -305,8 +305,8 @@ def run_defaults(base, refs, neighbours, rows, candidates, repeats):
 SCALING_CHILD = r"""
 import json, math, resource, sys, time
 import numpy as np
-from kinetic_bvp import incline as inc
-from kinetic_bvp.solver import InclineSolver, Numerics, graded_mesh
+from kinetic_bvp.scenes.incline import problem as inc
+from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics, graded_mesh
 N, scheme, K, do_ipopt = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
 th0 = inc.theta_vector(25, 9, 0.6, 0.5, math.pi / 3)
 th = inc.theta_vector(25, 10, 0.6, 0.5, math.pi / 3)
@@ -360,8 +360,8 @@ def run_scaling(rows, sizes, scheme, K, ipopt_max):
 FIG1_CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
-from kinetic_bvp import config as cfg
-from kinetic_bvp.runner import solve_incline_cases
+from kinetic_bvp.io import config as cfg
+from kinetic_bvp.studies.runner import solve_incline_cases
 t_import = time.perf_counter() - t0
 cases = []
 for f in sys.argv[1:]:

@@ -11,7 +11,7 @@ lambdified (math module, common subexpressions) for scipy's ``solve_ivp``.
 Units: d = g = rho_s = 1, so rho = nu, y and the hold-up are in diameters.
 
 Choices the paper leaves open (NOTES.md, "Choices") are implemented as the package
-*documents* them for its defaults (``ModelOptions`` docstring in kinetic_bvp/model.py;
+*documents* them for its defaults (``ModelOptions`` docstring in kinetic_bvp/physics/model.py;
 the same defaults as configs/fig1_*.yaml), re-implemented from that description:
 
 * branch blend: X = (1 - s) X_dilute + s X_dense with s = (1 + tanh((nu - 0.49)/0.01))/2,
@@ -242,5 +242,5 @@ def numeric_model(base_dense="leading"):
 
 def physical_from_solver(chi, lnT, nu_singular=0.6):
     """The solver's transformed states back to (nu, T): nu = 0.60 (1 - e^-chi), T = e^lnT
-    (as documented in kinetic_bvp/incline.py, re-implemented)."""
+    (as documented in kinetic_bvp/scenes/incline/problem.py, re-implemented)."""
     return nu_singular * (1.0 - np.exp(-np.asarray(chi))), np.exp(np.asarray(lnT))

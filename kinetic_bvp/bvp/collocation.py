@@ -240,7 +240,7 @@ class Collocation:
         """Symbolic (dg/dw)^-1 B at (w, P) (MX): one sparse LU (csparse) of the assembled
         block-banded Jacobian for all the columns of B.  The continuation predictor
         (:meth:`tangent`) and the parametric sensitivities of a solution
-        (:func:`kinetic_bvp.sensitivity.mesh_jacobian`) are both built on it, so each is one
+        (:func:`kinetic_bvp.scenes.incline.sensitivity.mesh_jacobian`) are both built on it, so each is one
         call of one CasADi function with one factorisation."""
         J, _ = self.jac_g_fun()(w, P)
         return ca.solve(J, B, "csparse")

@@ -1,7 +1,7 @@
 """Classical singularly perturbed test problems with exact solutions (J. R. Cash's BVP test set).
 
 :data:`PROBLEMS` holds five problems of the set (linear and nonlinear, boundary and interior
-layers) that measure how good the driver's error estimate is (``tests/test_stiff.py``,
+layers) that measure how good the driver's error estimate is (``tests/bvp/test_stiff.py``,
 ``scripts/stiff_problems.py``, ``docs/stiff.md``); :data:`BURGERS_SHOCK` is a negative control
 that must be reported as ill-conditioned (status 5).  Each :class:`StiffProblem` is written
 once: as a :class:`~kinetic_bvp.bvp.problem.BVP` on t in [0, 1] (:attr:`StiffProblem.bvp`) and in

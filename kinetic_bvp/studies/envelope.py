@@ -1,0 +1,939 @@
+"""The envelope of steady incline flows: physical diagnosis of solutions and failures, the
+existence map in the (inclination, hold-up) plane, other branches by shooting, and runs of
+many cases in worker processes with a hard per-case time limit.
+
+* :func:`classify` turns a :class:`~kinetic_bvp.scenes.incline.solution.Solution` (converged or not) into a
+  :class:`Diagnosis`: a label for the map, the flags that apply, a one-sentence reason and
+  the profile metrics behind it.  Converged solutions are labelled (first that applies)
+  ``chain_reaches_depth`` (L/d >= H/d somewhere: force chains span the flow, outside the
+  theory), ``near_jamming`` (max nu within ``near_jamming_tol`` of nu_singular = 0.60),
+  ``dilute`` (less than half of the depth above the 0.49 switch: mostly collisional),
+  ``collisional_base`` (a dense core above a base layer below the switch) or ``dense``.
+  Failures are labelled by outcome (``fold`` for a continuation that stopped because its
+  step became too small, ``no_start``, ``time_limit``, ``hard_timeout``, ``solver_failed``,
+  ``not_verified``, ``solver_error``, ``continuation_failed``), and the reason uses the
+  converged neighbour the case was continued from, when given, to say which physical edge
+  was being approached.
+* :func:`shooting_roots` / :func:`solve_from_shot`: every solution of a thin flow by
+  shooting from the free surface on a grid of the top volume fraction that reaches down to
+  1e-6 (the dilute branches have nu_top ~ 1e-3 .. 1e-4), each refined and verified by the
+  collocation solver.
+* :func:`existence_map` walks a grid of (inclination, hold-up) by continuation from the
+  dense 22-deg flow (flood fill over the 4 neighbours, warm starts without cold fallback,
+  cold starts where no neighbour converged), then looks for other steady solutions by
+  shooting at thin hold-ups and follows them over the grid; rows are written to a CSV
+  atomically after every point, solutions to ``.npz`` files, and a rerun resumes.
+* :class:`IsolatedRunner` solves a list of cases in worker processes (spawned), each case
+  under the solver's soft limit (``numerics.time_limit_s``) and a hard wall-clock limit
+  after which the worker is killed and replaced; each worker warm-starts a case from the
+  nearest converged case it has solved (``cold_fallback=True``).
+
+See ``docs/envelope.md`` for the map of the paper's material and what limits existence at
+each edge.
+"""
+from __future__ import annotations
+
+import csv
+import io as _io
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+import traceback
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import planner
+from ..physics import constitutive as ct
+from ..scenes.incline import starts as gs
+from ..scenes.incline import problem as inc
+from ..io import files as io
+from ..physics import model as mdl
+from ..physics import rheology as rh
+from ..status import Status
+
+#: Map labels of converged solutions, in the order of precedence used by :func:`classify`.
+CONVERGED_LABELS = ("chain_reaches_depth", "near_jamming", "dilute", "collisional_base", "dense")
+#: Map labels of failures.
+FAILURE_LABELS = ("fold", "continuation_failed", "no_start", "time_limit", "hard_timeout", "solver_failed",
+                  "not_verified", "solver_error", "invalid", "not_run")
+
+MATERIAL_KEYS = ("restitution", "chain_constant", "bumpiness")
+CASE_KEYS = ("inclination_deg", "holdup") + MATERIAL_KEYS
+
+
+# ---------------------------------------------------------------------------
+# What the dense-core rheology expects, before any solve
+# ---------------------------------------------------------------------------
+def dense_core_max_inclination_deg(restitution, chain_constant, options: mdl.ModelOptions | None = None) -> float:
+    """Steepest inclination (deg) whose slope a dense core can balance.
+
+    In a dense core the energy balance is local and S/p = tan(theta) (eqs 21, 29, 31), so
+    its volume fraction is fixed by the slope through the dense-core rheology: S/p falls
+    with G (eq. 25), i.e. the denser the core, the smaller the stress ratio it carries.
+    The core is dense (nu >= the switch, 0.49) only while tan(theta) <= S/p of eq. (25) at
+    G(nu_switch) (eq. 26 then gives nu = nu_switch).  For the paper's material (e = 0.60,
+    c = 0.50) this is 31.8 deg; for e = 0.95, c = 1 it is 14.9 deg.  A necessary condition
+    only: the dense branch of the BVP ends earlier (at ~28.1 deg for the paper's material)
+    because its base loosens (docs/envelope.md).
+    """
+    opts = options or mdl.ModelOptions()
+    G = ct.radial_G_torquato(opts.nu_switch, opts.nu_singular, opts.torquato_coefficient)
+    return math.degrees(math.atan(float(rh.stress_ratio_core(restitution, chain_constant, G))))
+
+
+def homogeneous_max_inclination_deg(restitution, chain_constant, options: mdl.ModelOptions | None = None,
+                                    n: int = 400) -> float:
+    """Steepest inclination (deg) at which a homogeneous steady shear can balance its energy locally.
+
+    For homogeneous shearing at volume fraction nu, production S u' equals dissipation Gamma
+    (eq. 33 with Q' = 0) where S/p = (mu Gamma)^1/2 / p, with mu, Gamma, p of the model's
+    blended constitutive relations (eqs 2-11, 15-17); T scales out.  The chain length of the
+    dense branch depends on S/p itself (eq. 17), so the ratio is found by fixed-point
+    iteration at each nu.  The maximum over nu in (0, nu_singular) bounds tan(theta): above
+    it a steady flow would have to export fluctuation energy at every depth.  For the paper's
+    material it is reached in the dilute limit, 34.8 deg, where the existence map sees the depth
+    of the dilute flows diverge.  Not a proof of non-existence (the boundaries can take up
+    energy), so it is reported as an expectation.
+    """
+    opts = options or mdl.ModelOptions()
+    nu = np.linspace(1e-4, opts.nu_singular - 1e-3, n)
+    one = np.ones_like(nu)
+    ratio = 0.5 * one
+    for _ in range(60):
+        m = mdl.material_functions(nu, one, ratio * mdl.material_functions(nu, one, one, restitution,
+                                                                          chain_constant, opts).p,
+                                   restitution, chain_constant, opts)
+        new = np.sqrt(m.mu * m.gamma) / m.p
+        if np.max(np.abs(new - ratio)) < 1e-10:
+            ratio = new
+            break
+        ratio = 0.5 * (ratio + new)
+    r = ratio[np.isfinite(ratio)]
+    return math.degrees(math.atan(float(r.max()))) if r.size else math.nan
+
+
+def expectation(theta, options: mdl.ModelOptions | None = None) -> dict:
+    """The a-priori physical expectation for a case (no solve): the dense-core volume fraction
+    of eq. (26) at S/p = tan(theta), the steepest slope a dense core can balance
+    (:func:`dense_core_max_inclination_deg`), whether a dense core is possible, and a sentence
+    saying so (used in failure reasons, on the command line and in the stress run)."""
+    opts = options or mdl.ModelOptions()
+    P = mdl.unpack_parameters(theta)
+    th, e, c = float(P["inclination_rad"]), float(P["restitution"]), float(P["chain_constant"])
+    nu_c = float(rh.solid_fraction_core(e, c, math.tan(th), nu_singular=opts.nu_singular,
+                                        coefficient=opts.torquato_coefficient))
+    th_max = dense_core_max_inclination_deg(e, c, opts)
+    deg = math.degrees(th)
+    possible = deg <= th_max
+    if not possible:
+        text = (f"no dense steady flow is expected here: at {deg:.4g} deg the dense-core rheology (eq. 26, "
+                f"S/p = tan theta) gives nu = {nu_c:.3f}, below the {opts.nu_switch:g} switch, so no dense core "
+                f"can balance the slope (for e = {e:g}, c = {c:g} only below {th_max:.1f} deg); a steady flow "
+                "could only be dilute, or the flow accelerates")
+    elif opts.nu_singular - nu_c < 1e-3:
+        text = (f"a dense core is possible (eq. 26 gives nu = {nu_c:.5f}, within "
+                f"{opts.nu_singular - nu_c:.1e} of the {opts.nu_singular:g} singularity: close to arrest, where "
+                "the problem is stiff)")
+    else:
+        text = (f"a dense core is possible here (eq. 26 gives nu = {nu_c:.3f} at {deg:.4g} deg; dense cores "
+                f"balance slopes up to {th_max:.1f} deg for e = {e:g}, c = {c:g}), so what is missing is a solution "
+                "that meets the base and top conditions: the dense branch may have ended at a fold (its base "
+                "loosening), or the solver did not reach it")
+    out = {"nu_core": nu_c, "dense_core_max_inclination_deg": th_max, "dense_core_possible": possible,
+           "text": text}
+    if not possible:
+        out["homogeneous_max_inclination_deg"] = homogeneous_max_inclination_deg(e, c, opts)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Diagnosis of one solution
+# ---------------------------------------------------------------------------
+@dataclass
+class Diagnosis:
+    """Physical diagnosis of a solve: ``label`` (one of :data:`CONVERGED_LABELS` or
+    :data:`FAILURE_LABELS`), every ``flag`` that applies, a ``reason`` and the ``metrics``."""
+
+    outcome: str
+    label: str
+    reason: str
+    flags: tuple = ()
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.label in CONVERGED_LABELS
+
+
+def profile_metrics(sol) -> dict:
+    """Scalar features of a solution's profiles (NaN for a failure)."""
+    keys = ("H", "U", "holdup", "nu_max", "nu_min", "nu_base", "nu_top", "T_base", "T_top", "T_max",
+            "y_T_max", "L_max", "slip", "dense_fraction", "expansion")
+    out = {k: math.nan for k in keys}
+    try:
+        out["holdup"] = float(sol.holdup)
+    except Exception:  # noqa: BLE001 - a failure without theta
+        pass
+    pr = getattr(sol, "profiles", None) or {}
+    if sol.fun is None or not pr:
+        return out
+    nu, T, y, L = (np.asarray(pr[k], float) for k in ("nu", "T", "y_over_d", "L_over_d"))
+    sw = sol.solver.options.nu_switch
+    dy = np.diff(y)
+    dense = (nu[1:] >= sw) & (nu[:-1] >= sw)
+    out.update(H=float(sol.H), U=float(sol.U), nu_max=float(nu.max()), nu_min=float(nu.min()),
+               nu_base=float(nu[0]), nu_top=float(nu[-1]), T_base=float(T[0]), T_top=float(T[-1]),
+               T_max=float(T.max()), y_T_max=float(y[int(np.argmax(T))] / sol.H), L_max=float(L.max()),
+               slip=float(pr["u"][0]),
+               dense_fraction=float(np.sum(dy * dense) / max(y[-1] - y[0], 1e-300)),
+               expansion=float(sol.H / sol.holdup))
+    return out
+
+
+def _finite_solution(sol) -> bool:
+    pr = getattr(sol, "profiles", None) or {}
+    vals = [sol.H, sol.U] + [np.asarray(v, float) for v in pr.values()]
+    return bool(pr) and all(np.all(np.isfinite(v)) for v in vals)
+
+
+def classify(sol, neighbour=None, near_jamming_tol: float = 1e-3) -> Diagnosis:
+    """Physical diagnosis of a converged solution or of a failure (see the module docstring).
+
+    ``neighbour``: the converged solution the case was continued from, if any; a failure's
+    reason then says which edge that neighbour was approaching.
+    """
+    m = profile_metrics(sol)
+    outcome = getattr(sol, "outcome", "not_run")
+    opts = sol.solver.options if getattr(sol, "solver", None) is not None else mdl.ModelOptions()
+    if sol.converged:
+        if not _finite_solution(sol):
+            m = {k: (v if k == "holdup" else math.nan) for k, v in m.items()}
+            return Diagnosis("invalid", "invalid", "reported converged but has non-finite values "
+                             "(a solver bug: a converged solution must be finite)", ("invalid",), m)
+        flags = []
+        if m["L_max"] >= m["H"]:
+            flags.append("chain_reaches_depth")
+        if m["nu_max"] >= opts.nu_singular - near_jamming_tol:
+            flags.append("near_jamming")
+        if m["dense_fraction"] < 0.5:
+            flags.append("dilute")
+        elif m["nu_base"] < opts.nu_switch:
+            flags.append("collisional_base")
+        label = next((lab for lab in CONVERGED_LABELS if lab in flags), "dense")
+        reasons = {
+            "chain_reaches_depth": f"the chain length reaches the flow depth (max L/d = {m['L_max']:.3g} >= "
+                                   f"H/d = {m['H']:.3g}): force chains would span the flow and carry a "
+                                   "rate-independent stress the theory leaves out",
+            "near_jamming": f"the volume fraction is within {opts.nu_singular - m['nu_max']:.1e} of the "
+                            f"{opts.nu_singular:g} singularity of G (max nu = {m['nu_max']:.5f}): the flow is "
+                            "close to arrest",
+            "dilute": f"mostly collisional: nu is above the {opts.nu_switch:g} switch over "
+                      f"{100 * m['dense_fraction']:.0f}% of the depth (max nu = {m['nu_max']:.3f}); the flow has "
+                      f"expanded to H/d = {m['H']:.3g} for a hold-up of {m['holdup']:g}",
+            "collisional_base": f"a dense core (max nu = {m['nu_max']:.3f}) above a collisional base layer "
+                                f"(nu(0) = {m['nu_base']:.3f} < {opts.nu_switch:g}, T(0) = {m['T_base']:.3g})",
+            "dense": f"dense core (max nu = {m['nu_max']:.4f}, nu(0) = {m['nu_base']:.3f})",
+        }
+        return Diagnosis(outcome, label, reasons[label], tuple(flags) or ("dense",), m)
+
+    # a failure shows no numbers of its unconverged iterate (only the hold-up asked for)
+    m = {k: (v if k == "holdup" else math.nan) for k, v in m.items()}
+    msg = getattr(sol, "message", "") or ""
+    low = msg.lower()
+    if outcome == Status.CONTINUATION_FAILED:
+        label = "fold" if ("step" in low and "small" in low) or "fold" in low else Status.CONTINUATION_FAILED
+    elif outcome in FAILURE_LABELS:
+        label = outcome
+    else:
+        label = outcome or "not_run"
+    reason = _failure_reason(label, msg, sol, neighbour, opts, near_jamming_tol)
+    try:
+        ex = expectation(sol.theta, opts)
+        reason = reason.rstrip(".") + ". Expected: " + ex["text"] + "."
+        m["nu_core"], m["dense_core_possible"] = ex["nu_core"], ex["dense_core_possible"]
+    except Exception:  # noqa: BLE001 - a failure without parameters
+        pass
+    f = fold_estimate(sol, neighbour) if label == "fold" else None
+    m["fold_inclination_deg"], m["fold_holdup"] = (f[0], f[1]) if f else (math.nan, math.nan)
+    return Diagnosis(outcome, label, reason, (label,), m)
+
+
+def _direction(sol, neighbour):
+    """(change of inclination in deg, change of ln hold-up) from the neighbour to the case."""
+    try:
+        a, b = mdl.unpack_parameters(neighbour.theta), mdl.unpack_parameters(sol.theta)
+        return (math.degrees(float(b["inclination_rad"]) - float(a["inclination_rad"])),
+                math.log(float(b["holdup"]) / float(a["holdup"])))
+    except Exception:  # noqa: BLE001
+        return 0.0, 0.0
+
+
+def _edge_from(sol, neighbour, opts, tol) -> str:
+    """Which edge the converged neighbour was approaching on the way to ``sol`` ('' if none stands out)."""
+    nm = profile_metrics(neighbour)
+    if not np.isfinite(nm["nu_max"]):
+        return ""
+    dth, dlh = _direction(sol, neighbour)
+    looser = dth > 0 or (dth == 0 and dlh < 0)          # steeper or thinner: the flow loosens
+    if nm["L_max"] >= 0.8 * nm["H"] and not looser:
+        return (f"the neighbour's chain length is close to its depth (L/d = {nm['L_max']:.3g}, "
+                f"H/d = {nm['H']:.3g}): force chains approach the flow depth")
+    if nm["nu_max"] >= opts.nu_singular - 10 * tol and not looser:
+        return (f"the neighbour's volume fraction is {opts.nu_singular - nm['nu_max']:.1e} below the "
+                f"{opts.nu_singular:g} singularity: the flow approaches arrest")
+    if nm["dense_fraction"] < 0.5:
+        if looser and nm["expansion"] > 5:
+            return (f"the neighbour is a dilute flow (max nu = {nm['nu_max']:.3f}, H/d = {nm['H']:.3g} for a "
+                    f"hold-up of {nm['holdup']:g}, T(0) = {nm['T_base']:.3g}) that expands and speeds up with "
+                    "the slope: the flow accelerates without a steady state, or this branch folds back")
+        return (f"the neighbour is a dilute flow (max nu = {nm['nu_max']:.3f}, H/d = {nm['H']:.3g}): this "
+                "dilute branch folds back here (it meets another branch)")
+    if looser:
+        chain = " and the chain-length enhancement of the dissipation is nearly lost (L -> d)" \
+            if nm["L_max"] < 1.1 else ""
+        base = f", its base at the {opts.nu_switch:g} switch" if nm["nu_base"] < opts.nu_switch + 0.02 else ""
+        return (f"the dense flow loosens toward the fold (at the neighbour nu(0) = {nm['nu_base']:.3f}{base}, "
+                f"max L/d = {nm['L_max']:.3g}, T(0) = {nm['T_base']:.3g}){chain}; the dense branch ends there "
+                "by meeting a looser branch (saddle-node); past it only dilute, fast flows can be steady, "
+                "if any")
+    return ""
+
+
+def _reached(msg: str):
+    import re
+    m = re.search(r"path parameter ([0-9.]+)", msg or "")
+    return float(m.group(1)) if m else None
+
+
+def fold_estimate(sol, neighbour):
+    """Where a continuation from ``neighbour`` to ``sol`` stopped: (inclination deg, hold-up, path
+    parameter, neighbour's inclination, neighbour's hold-up), from the path parameter reached that
+    the solver's message reports (inclination linear, hold-up geometric along the path), or None."""
+    s = _reached(getattr(sol, "message", ""))
+    if s is None or neighbour is None or getattr(neighbour, "theta", None) is None:
+        return None
+    from ..scenes.incline.solver import path_point
+    a = mdl.unpack_parameters(neighbour.theta)
+    at = mdl.unpack_parameters(path_point(neighbour.theta, sol.theta, s))
+    return (math.degrees(float(at["inclination_rad"])), float(at["holdup"]), s,
+            math.degrees(float(a["inclination_rad"])), float(a["holdup"]))
+
+
+def _failure_reason(label, msg, sol, neighbour, opts, tol) -> str:
+    low = msg.lower()
+    # the neighbour says which edge was approached only if the failure is on the path from it
+    on_path = label == "fold" or (label == "time_limit" and "from the converged neighbour" in low)
+    edge = _edge_from(sol, neighbour, opts, tol) if on_path and neighbour is not None and neighbour.converged \
+        else ""
+    if label == "fold":
+        where = ""
+        f = fold_estimate(sol, neighbour)
+        if f is not None:
+            where = (f" at about {f[0]:.4g} deg, hold-up {f[1]:.4g} (path parameter {f[2]:.3f} from the "
+                     f"neighbour at {f[3]:g} deg, hold-up {f[4]:g})")
+        base = "the branch of steady solutions followed from the converged neighbour ends (a fold)" + where
+        return base + (f"; {edge}" if edge else "") + "."
+    if label == "no_start":
+        parts = []
+        if "step too small" in low:
+            parts.append("continuation from the dense 22-deg flow stopped at a fold")
+        if "no shooting root" in low:
+            parts.append("shooting from the free surface found no solution of a thin flow")
+        if "newton did not converge" in low:
+            parts.append("the dense-core guess did not converge")
+        what = "; ".join(parts) or "no start could be built"
+        return f"no steady solution connected to the dense flows was found ({what})."
+    if label == "time_limit":
+        return ("the per-case time limit was reached before a verified solution"
+                + (f"; {edge}" if edge else ""))
+    if label == "hard_timeout":
+        return msg or "the worker exceeded the hard time limit and was killed"
+    if label in ("solver_failed", "not_verified", "solver_error", "continuation_failed"):
+        return f"numerical: {msg[:300]}" if msg else f"numerical: {label}"
+    return msg or label
+
+
+# ---------------------------------------------------------------------------
+# Other branches by shooting from the free surface
+# ---------------------------------------------------------------------------
+def shooting_roots(theta, options: mdl.ModelOptions, n_steps: int | None = None, n_log: int = 120,
+                   n_lin: int = 600, nu_top_min: float = 1e-6) -> list[float]:
+    """Every top volume fraction whose downward trajectory meets the base conditions.
+
+    The base energy residual of :func:`guess.shoot_from_top` is scanned on a grid that is
+    logarithmic from ``nu_top_min`` to 0.005 (the dilute branches) and linear above; each
+    sign change between live trajectories is refined by bisection on sub-grids.  Only
+    reliable for thin flows (hold-up up to ~6): the dense root's bracket shrinks roughly
+    exponentially with the hold-up (the dense core is a saddle).
+    """
+    hold = float(mdl.unpack_parameters(theta)["holdup"])
+    n_steps = n_steps or int(200 * hold) + 400
+    grid = np.unique(np.concatenate([np.geomspace(nu_top_min, 0.005, n_log),
+                                     np.linspace(0.005, options.nu_singular - 0.005, n_lin)]))
+    r, _, _, _ = gs.shoot_from_top(grid, theta, options, n_steps)
+    ok, sg = np.isfinite(r), np.sign(r)
+    roots = []
+    for i in np.where(ok[:-1] & ok[1:] & (sg[:-1] != sg[1:]))[0]:
+        roots.append(gs.refine_bracket(theta, options, grid[i], grid[i + 1], n_steps, rounds=4))
+    return roots
+
+
+def solve_from_shot(solver, theta, nu_top: float, n_steps: int | None = None):
+    """A verified solution from the shot trajectory with top volume fraction ``nu_top``, or None.
+
+    The trajectory is interpolated onto the solver's initial graded mesh, solved by
+    collocation (:meth:`InclineSolver.solve_on_mesh`), then handed to
+    :meth:`InclineSolver.solve` as a warm start at the same parameters (refinement and
+    verification).  Returns the :class:`Solution` (converged or not) or None if the shot or
+    the first collocation solve failed.
+    """
+    from ..scenes.incline.solution import Solution
+    theta = np.asarray(theta, float)
+    hold = float(mdl.unpack_parameters(theta)["holdup"])
+    n_steps = n_steps or int(200 * hold) + 400
+    fun, H2, st = solver.solve_from_profile(
+        theta, lambda tn: gs.shot_profile(theta, solver.options, nu_top, tn, n_steps), method="auto")
+    if fun is None or not st["success"]:
+        return None
+    anchor = Solution.from_mesh(theta, fun, H2, solver, {"status": "anchor"})
+    return solver.solve(theta, warm=anchor, cold_fallback=False)
+
+
+# ---------------------------------------------------------------------------
+# Saving solutions (resume of the map)
+# ---------------------------------------------------------------------------
+def save_solution(path, sol):
+    """The warm-start content of a converged solution (theta, mesh function, H) as .npz (atomic)."""
+    buf = _io.BytesIO()
+    f = sol.fun
+    np.savez(buf, theta=np.asarray(sol.theta, float), mesh=f.mesh, tau=f.tau, Z=f.Z, x_end=f.x_end,
+             H=np.array([sol.H]))
+    io.atomic_write_bytes(path, buf.getvalue())
+
+
+def load_solution(path, solver):
+    """A :class:`Solution` usable as a warm start, from :func:`save_solution`'s file (or None)."""
+    from ..bvp.mesh import MeshFunction
+    from ..scenes.incline.solution import Solution
+    import zipfile
+    try:
+        with np.load(path) as d:
+            fun = MeshFunction(d["mesh"], d["tau"], d["Z"], d["x_end"])
+            theta, H = np.array(d["theta"]), float(d["H"][0])
+        s = Solution.from_mesh(theta, fun, H, solver, {"status": "loaded"})
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+    s.converged, s.outcome = True, Status.CONVERGED
+    return s
+
+
+# ---------------------------------------------------------------------------
+# The existence map
+# ---------------------------------------------------------------------------
+MAP_COLUMNS = ("inclination_deg", "holdup", "branch", "outcome", "label", "flags", "H_over_d",
+               "U_over_sqrt_gd", "nu_max", "nu_base", "nu_top", "T_base", "L_max", "dense_fraction",
+               "expansion", "fold_inclination_deg", "fold_holdup", "wall_time_s", "via", "tried", "reason",
+               "message")
+
+
+def format_cell(v, digits: int = 10) -> str:
+    """A CSV cell: floats to ``digits`` significant digits, NaN/inf and None as empty."""
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else f"{v:.{digits}g}"
+    return "" if v is None else str(v)
+
+
+
+def _key(incl, hold):
+    return f"{incl:g}@{hold:g}"
+
+
+@dataclass
+class MapResult:
+    rows: dict                      # (i, j, branch) -> row dict
+    incl_grid: list
+    holdup_grid: list
+    wall_time_s: float = 0.0
+    solved: int = 0
+    skipped: int = 0
+
+    def main(self, i, j):
+        return self.rows.get((i, j, 0))
+
+    def others(self, i, j):
+        return [r for (a, b, k), r in sorted(self.rows.items()) if a == i and b == j and k > 0]
+
+
+def read_map_csv(path) -> list[dict]:
+    p = Path(path)
+    if not p.exists():
+        return []
+    with p.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def existence_map(incl_grid, holdup_grid, restitution: float = 0.60, chain_constant: float = 0.50,
+                  bumpiness: float = math.pi / 3, solver=None, numerics=None, csv_path=None,
+                  seed=(22.0, 5.0), other_branches: bool = True, shoot_max_holdup: float = 6.0,
+                  max_branches: int = 3, resume: bool = True, echo=None) -> MapResult:
+    """Walk the (inclination, hold-up) grid by continuation; see the module docstring.
+
+    Phase 1 (branch 0): a cold start at the grid point nearest ``seed``, then a flood fill:
+    every point with a converged 4-neighbour is solved by continuation from it
+    (``solver.solve(theta, warm=neighbour, cold_fallback=False)``, neighbours along the
+    inclination first), each (point, neighbour) pair tried once, until nothing changes;
+    points no converged neighbour reaches get a cold start, and any success there restarts
+    the flood.  Phase 2 (``other_branches``): at hold-ups up to ``shoot_max_holdup`` every
+    shooting root (:func:`shooting_roots`) is solved, and kept as branch 1, 2, ... if its
+    depth differs from every solution already at the point (relative 1e-3); these are then
+    followed over the grid by continuation from neighbours on the same branch number.
+
+    ``csv_path``: rows (``MAP_COLUMNS``) are written atomically after every point, the
+    converged solutions to ``<stem>_solutions/*.npz`` and the walk's state to
+    ``<stem>_state.json``; with ``resume`` a rerun skips what is done.
+    Returns a :class:`MapResult`.
+    """
+    from ..scenes.incline.solver import InclineSolver, Numerics
+    t_start = time.perf_counter()
+    echo = echo or (lambda s: None)
+    solver = solver or InclineSolver(numerics=numerics or Numerics(time_limit_s=30.0))
+    incl_grid = [float(x) for x in incl_grid]
+    holdup_grid = [float(x) for x in holdup_grid]
+    ni, nj = len(incl_grid), len(holdup_grid)
+    mat = dict(restitution=restitution, chain_constant=chain_constant, bumpiness=bumpiness)
+
+    def theta(i, j):
+        return inc.theta_vector(incl_grid[i], holdup_grid[j], restitution, chain_constant, bumpiness)
+
+    rows: dict = {}
+    sols: dict = {}
+    tried: dict = {}              # (i, j, branch) -> set of source keys tried
+    state = {"cold_done": [], "shot_done": [], "material": mat}
+    res = MapResult(rows, incl_grid, holdup_grid)
+    csv_path = Path(csv_path) if csv_path is not None else None
+    sol_dir = state_path = None
+    if csv_path is not None:
+        sol_dir = csv_path.parent / f"{csv_path.stem}_solutions"
+        state_path = csv_path.parent / f"{csv_path.stem}_state.json"
+        if resume:
+            index = {(_key(a, b)): (ii, jj) for ii, a in enumerate(incl_grid) for jj, b in enumerate(holdup_grid)}
+            old_rows = read_map_csv(csv_path)
+            try:
+                old_mat = json.loads(state_path.read_text()).get("material") if old_rows else mat
+            except (OSError, ValueError):
+                old_mat = None
+            off = [r for r in old_rows if _key(float(r["inclination_deg"]), float(r["holdup"])) not in index]
+            if old_rows and (old_mat != mat or off):
+                why = (f"material {old_mat} (this run: {mat})" if old_mat != mat else
+                       f"{len(off)} points off this grid (e.g. {off[0]['inclination_deg']} deg, hold-up "
+                       f"{off[0]['holdup']})")
+                if old_mat is None:         # an interrupted write, or a deleted state file
+                    why = f"no readable {state_path.name} beside it, so its material is unknown"
+                raise ValueError(f"{csv_path} holds a map with {why}; resuming would mix or drop its rows. "
+                                 "Write to another folder, or pass resume=False (--fresh) to start over.")
+            for r in old_rows:
+                k = index.get(_key(float(r["inclination_deg"]), float(r["holdup"])))
+                if k is None:
+                    continue
+                b = int(r["branch"])
+                rows[(k[0], k[1], b)] = r
+                if r["outcome"] == Status.CONVERGED:
+                    s = load_solution(sol_dir / f"{k[0]}_{k[1]}_{b}.npz", solver)
+                    if s is not None:
+                        sols[(k[0], k[1], b)] = s
+            try:
+                st = json.loads(state_path.read_text())
+                if st.get("material") == mat:
+                    state.update(st)
+                    for kk, v in st.get("tried", {}).items():
+                        a, c, b = (int(x) for x in kk.split("_"))
+                        tried[(a, c, b)] = set(v)
+            except (OSError, ValueError):
+                pass
+            res.skipped = len(rows)
+            if rows:
+                echo(f"resumed: {len(rows)} rows from {csv_path}")
+
+    def write():
+        if csv_path is None:
+            return
+        buf = _io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(MAP_COLUMNS)
+        for k in sorted(rows):
+            r = rows[k]
+            w.writerow([format_cell(r.get(c)) for c in MAP_COLUMNS])
+        io.atomic_write_text(csv_path, buf.getvalue())
+        state["tried"] = {f"{a}_{c}_{b}": sorted(v) for (a, c, b), v in tried.items()}
+        io.atomic_write_json(state_path, state)
+
+    def record(i, j, b, sol, via, neighbour=None):
+        d = classify(sol, neighbour)
+        m = d.metrics
+        row = {"inclination_deg": incl_grid[i], "holdup": holdup_grid[j], "branch": b,
+               "outcome": d.outcome, "label": d.label, "flags": "|".join(d.flags),
+               "H_over_d": m["H"], "U_over_sqrt_gd": m["U"], "nu_max": m["nu_max"], "nu_base": m["nu_base"],
+               "nu_top": m["nu_top"], "T_base": m["T_base"], "L_max": m["L_max"],
+               "dense_fraction": m["dense_fraction"], "expansion": m["expansion"],
+               "fold_inclination_deg": m.get("fold_inclination_deg", math.nan),
+               "fold_holdup": m.get("fold_holdup", math.nan),
+               "wall_time_s": float(sol.wall_time_s), "via": via,
+               "tried": ";".join(sorted(tried.get((i, j, b), ()))), "reason": d.reason,
+               "message": (sol.message or "").replace("\n", " ")}
+        rows[(i, j, b)] = row
+        if d.converged:
+            sols[(i, j, b)] = sol
+            if sol_dir is not None:
+                save_solution(sol_dir / f"{i}_{j}_{b}.npz", sol)
+        res.solved += 1
+        write()
+        echo(f"{incl_grid[i]:5.2f} deg, hold-up {holdup_grid[j]:7.3f}, branch {b}: {d.label:20s} "
+             f"({sol.wall_time_s:.2f} s, {via})")
+        return row
+
+    def neighbours(i, j):
+        # along the inclination first (rows of constant hold-up), then along the hold-up
+        return planner.grid_neighbours(i, j, (ni, nj))
+
+    def safe_solve(th, warm=None, cold_fallback=True):
+        from ..scenes.incline.solution import Solution
+        try:
+            return solver.solve(th, warm=warm, cold_fallback=cold_fallback)
+        except Exception as err:  # noqa: BLE001 - one point's crash must not stop the map
+            return Solution.failure(th, solver, Status.SOLVER_ERROR, f"{type(err).__name__}: {err}", math.nan)
+
+    def converged(i, j, b):
+        r = rows.get((i, j, b))
+        return r is not None and r["outcome"] == Status.CONVERGED and (i, j, b) in sols
+
+    def distinct(i, j, sol):
+        for (a, c, k), s in sols.items():
+            if a == i and c == j and abs(s.H - sol.H) <= 1e-3 * max(abs(s.H), 1e-9):
+                return False
+        return True
+
+    def flood(b, accept=None):
+        """Continuation passes over the grid on branch b until no new point converges."""
+        si, sj = (int(np.argmin([abs(x - seed[0]) for x in incl_grid])),
+                  int(np.argmin([abs(math.log(x / seed[1])) for x in holdup_grid])))
+        changed = True
+        while changed:
+            changed = False
+            for i, j in planner.flood_order((ni, nj), (si, sj)):
+                if converged(i, j, b):
+                    continue
+                for a, c in neighbours(i, j):
+                    if not converged(a, c, b):
+                        continue
+                    src = _key(incl_grid[a], holdup_grid[c])
+                    t = tried.setdefault((i, j, b), set())
+                    if src in t:
+                        continue
+                    t.add(src)
+                    warm = sols[(a, c, b)]
+                    sol = safe_solve(theta(i, j), warm=warm, cold_fallback=False)
+                    ok = sol.converged and (accept is None or accept(i, j, sol))
+                    if sol.converged and not ok:
+                        continue          # landed on a solution already recorded at this point
+                    prev = rows.get((i, j, b))
+                    if ok or (b == 0 and (prev is None or prev["outcome"] != Status.CONVERGED)):
+                        record(i, j, b, sol, f"warm from {src}", neighbour=warm)
+                    else:
+                        write()           # the tried pair is state too
+                    if ok:
+                        changed = True
+                        break
+
+    # ---- phase 1: branch 0 from the dense 22-deg flow
+    si = int(np.argmin([abs(x - seed[0]) for x in incl_grid]))
+    sj = int(np.argmin([abs(math.log(x / seed[1])) for x in holdup_grid]))
+    if (si, sj, 0) not in rows:
+        record(si, sj, 0, safe_solve(theta(si, sj)), "cold start")
+    while True:
+        flood(0)
+        new = False
+        for i in range(ni):
+            for j in range(nj):
+                if converged(i, j, 0) or any(converged(a, c, 0) for a, c in neighbours(i, j)):
+                    continue
+                k = _key(incl_grid[i], holdup_grid[j])
+                if k in state["cold_done"]:
+                    continue
+                state["cold_done"].append(k)
+                sol = safe_solve(theta(i, j))
+                record(i, j, 0, sol, "cold start (no converged neighbour)")
+                new |= sol.converged
+        if not new:
+            break
+
+    # ---- phase 2: other branches (shooting at thin hold-ups, then continuation)
+    if other_branches:
+        for i in range(ni):
+            for j in range(nj):
+                if holdup_grid[j] > shoot_max_holdup:
+                    continue
+                k = _key(incl_grid[i], holdup_grid[j])
+                if k in state["shot_done"]:
+                    continue
+                t0 = time.perf_counter()
+                roots = shooting_roots(theta(i, j), solver.options)
+                for r in roots:
+                    nb = 1 + sum(1 for (a, c, kk) in rows if a == i and c == j and kk > 0)
+                    if nb >= max_branches:
+                        break
+                    try:
+                        sol = solve_from_shot(solver, theta(i, j), r)
+                    except Exception as err:  # noqa: BLE001 - one root's crash must not stop the map
+                        echo(f"shooting root nu_top = {r:.3g} at {k}: {type(err).__name__}: {err}")
+                        sol = None
+                    if sol is None or not sol.converged or not distinct(i, j, sol):
+                        continue
+                    record(i, j, nb, sol, f"shooting, nu_top = {r:.3g}")
+                state["shot_done"].append(k)
+                write()
+                echo(f"shooting at {k}: {len(roots)} root(s) in {time.perf_counter() - t0:.1f} s")
+        for b in range(1, max_branches):
+            if any(k[2] == b for k in rows):
+                flood(b, accept=lambda i, j, s: distinct(i, j, s))
+    res.wall_time_s = time.perf_counter() - t_start
+    return res
+
+
+# ---------------------------------------------------------------------------
+# Cases in worker processes with a hard time limit
+# ---------------------------------------------------------------------------
+def case_vector(case: dict) -> np.ndarray:
+    """Normalised coordinates of a case in the envelope (for nearest-neighbour warm starts)."""
+    return np.array([(case["inclination_deg"] - 18.0) / 17.0,
+                     math.log(case["holdup"]) / math.log(100.0),
+                     (case["restitution"] - 0.30) / 0.65,
+                     (case["chain_constant"] - 0.2) / 0.8,
+                     (case["bumpiness"] - math.pi / 12) / (5 * math.pi / 12)])
+
+
+def order_cases(cases: list[dict], start=None) -> list[dict]:
+    """A greedy nearest-neighbour tour of the cases (:func:`planner.nearest_tour` in :func:`case_vector` coordinates),
+    from the case nearest ``start`` (default: the paper's case at 22 deg, hold-up 5)."""
+    if not cases:
+        return []
+    start = start or dict(inclination_deg=22.0, holdup=5.0, restitution=0.6, chain_constant=0.5,
+                          bumpiness=math.pi / 3)
+    return [cases[k] for k in planner.nearest_tour(np.array([case_vector(c) for c in cases]), case_vector(start))]
+
+
+def case_expectation(case: dict, options: mdl.ModelOptions | None = None) -> dict:
+    """:func:`expectation` for a case dict, as result-row fields (``nu_core``, ``dense_core_max_deg``,
+    ``dense_core_possible``, ``expected``)."""
+    try:
+        ex = expectation(inc.theta_vector(case["inclination_deg"], case["holdup"], case["restitution"],
+                                          case["chain_constant"], case["bumpiness"]), options)
+    except (ArithmeticError, ValueError, KeyError, TypeError) as err:   # outside the formulas' range
+        return {"nu_core": math.nan, "dense_core_max_deg": math.nan, "dense_core_possible": None,
+                "expected": f"no expectation ({type(err).__name__}: {err})"}
+    return {"nu_core": ex["nu_core"], "dense_core_max_deg": ex["dense_core_max_inclination_deg"],
+            "dense_core_possible": ex["dense_core_possible"], "expected": ex["text"]}
+
+
+def result_row(case: dict, sol, diag: Diagnosis, start: str, wall: float) -> dict:
+    m = diag.metrics
+    row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
+    row.update(case_expectation(case, getattr(getattr(sol, "solver", None), "options", None)))
+    row.update(outcome=diag.outcome, label=diag.label, converged=bool(sol.converged and diag.converged),
+               H_over_d=m["H"],
+               U_over_sqrt_gd=m["U"], nu_max=m["nu_max"], nu_base=m["nu_base"], L_max=m["L_max"],
+               wall_time_s=wall, solver_time_s=float(sol.wall_time_s), start=start,
+               reason=diag.reason, message=(sol.message or "").replace("\n", " "))
+    row["check_values"] = {k: (float(v) if isinstance(v, float) else v) for k, v in sol.checks.as_dict().items()}
+    if row["converged"]:
+        c = sol.checks
+        row["checks"] = (f"nlp {c.nlp_residual:.1e}, bc {c.boundary_residual:.1e}, defect {c.defect:.1e}, "
+                         f"p {c.pressure_balance:.1e}, V {c.holdup_balance:.1e}, rk4 {c.reintegration:.1e}")
+    else:
+        row["checks"] = ""
+    return row
+
+
+def _worker_main(conn, numerics_kw: dict, options_kw: dict, warm_radius: float, keep: int):
+    """Worker process: solve the cases sent on ``conn``; warm start from the nearest converged one."""
+    parent = os.getppid()
+    import threading
+    try:                                    # Linux: the kernel kills this worker if the parent dies,
+        import ctypes                       # even while CasADi holds the GIL in a long call
+        import signal
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL))   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+    def watch():                            # exit if the parent dies (no orphans)
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+    threading.Thread(target=watch, daemon=True).start()
+    from ..scenes.incline.solution import Solution
+    from ..scenes.incline.solver import InclineSolver, Numerics
+    solvers = {}
+    done = []                               # (vector, case id, Solution)
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        case = msg
+        t0 = time.perf_counter()
+        if case.get("_sleep_s"):             # test hook (tests/studies/test_envelope.py): a case that hangs
+            time.sleep(float(case["_sleep_s"]))
+        try:
+            sv = solvers.get("s")
+            if sv is None:
+                sv = solvers["s"] = InclineSolver(mdl.ModelOptions(**options_kw), Numerics(**numerics_kw))
+            th = inc.theta_vector(case["inclination_deg"], case["holdup"], case["restitution"],
+                                  case["chain_constant"], case["bumpiness"])
+            v = case_vector(case)
+            warm, start = None, "cold"
+            k, dk = planner.nearest_within(v, [x for x, _, _ in done], warm_radius)
+            if k is not None:
+                warm, start = done[k][2], f"warm from {done[k][1]} (distance {dk:.2f})"
+            try:
+                sol = sv.solve(th, warm=warm, cold_fallback=True)
+            except Exception as err:  # noqa: BLE001 - reported as solver_error
+                sol = Solution.failure(th, sv, Status.SOLVER_ERROR,
+                                       f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3)}",
+                                       time.perf_counter() - t0)
+            diag = classify(sol, warm)
+            if sol.converged and diag.converged:
+                done.append((v, case.get("id"), sol))
+                if len(done) > keep:
+                    done.pop(0)
+            row = result_row(case, sol, diag, start, time.perf_counter() - t0)
+        except Exception as err:  # noqa: BLE001
+            row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
+            row.update(case_expectation(case, mdl.ModelOptions(**options_kw)))
+            row.update(outcome=Status.SOLVER_ERROR, label=Status.SOLVER_ERROR, converged=False,
+                       wall_time_s=time.perf_counter() - t0, start="",
+                       reason=f"numerical: {type(err).__name__}: {err}", message=traceback.format_exc(limit=3))
+        conn.send(("result", row))
+
+
+class IsolatedRunner:
+    """Solve cases in ``workers`` spawned processes with a hard per-case wall-clock limit.
+
+    Each case runs under the solver's soft limit ``soft_s`` (``numerics.time_limit_s``); if a
+    worker has not answered ``hard_s`` seconds after it received a case, it is killed and
+    replaced, and the case is reported as ``hard_timeout``.  Workers warm-start a case from
+    the nearest converged case they solved (:func:`case_vector` distance <= ``warm_radius``),
+    with a cold fallback.  ``run(cases, on_result)`` returns the result rows in completion
+    order and calls ``on_result(row)`` after each case.
+    """
+
+    def __init__(self, workers: int = 2, soft_s: float = 60.0, hard_s: float = 90.0, numerics: dict | None = None,
+                 options: dict | None = None, warm_radius: float = 0.35, keep: int = 400,
+                 startup_s: float = 120.0):
+        if hard_s <= soft_s:
+            raise ValueError(f"hard_s = {hard_s:g} must exceed soft_s = {soft_s:g}")
+        self.workers, self.soft_s, self.hard_s = max(1, int(workers)), float(soft_s), float(hard_s)
+        self.numerics = dict(numerics or {}, time_limit_s=self.soft_s)
+        self.options = dict(options or {})
+        self.warm_radius, self.keep, self.startup_s = warm_radius, keep, startup_s
+        self.ctx = mp.get_context("spawn")
+
+    def _start(self):
+        a, b = self.ctx.Pipe()
+        p = self.ctx.Process(target=_worker_main, args=(b, self.numerics, self.options, self.warm_radius, self.keep),
+                             daemon=True)
+        p.start()
+        b.close()
+        return {"proc": p, "conn": a, "case": None, "t0": time.perf_counter(), "ready": False}
+
+    @staticmethod
+    def _stop(w, kill=False):
+        p = w["proc"]
+        try:
+            if kill:
+                p.kill()
+            else:
+                w["conn"].send(None)
+        except (OSError, BrokenPipeError):
+            pass
+        p.join(timeout=5)
+        if p.is_alive():
+            p.kill()
+            p.join(timeout=5)
+        w["conn"].close()
+
+    def run(self, cases: list[dict], on_result=None) -> list[dict]:
+        from multiprocessing.connection import wait
+        todo = deque(cases)
+        out = []
+        pool = [self._start() for _ in range(min(self.workers, max(1, len(cases))))]
+        failed_starts = 0
+
+        def finish(row):
+            out.append(row)
+            if on_result:
+                on_result(row)
+        try:
+            while todo or any(w["case"] is not None for w in pool):
+                for w in pool:
+                    if w["ready"] and w["case"] is None and todo:
+                        w["case"] = todo.popleft()
+                        w["t0"] = time.perf_counter()
+                        try:
+                            w["conn"].send(w["case"])
+                        except (OSError, BrokenPipeError):
+                            pass            # the worker died while idle: found dead below, case reported
+                ready = wait([w["conn"] for w in pool], timeout=0.5)
+                for w in pool:
+                    if w["conn"] in ready:
+                        try:
+                            kind, val = w["conn"].recv()
+                        except (EOFError, OSError):
+                            kind, val = "dead", None
+                        if kind == "ready":
+                            w["ready"] = True
+                        elif kind == "result":
+                            val["elapsed_s"] = time.perf_counter() - w["t0"]
+                            val["worker"] = w["proc"].pid
+                            w["case"] = None
+                            finish(val)
+                            continue
+                        if kind != "dead":
+                            continue
+                    now = time.perf_counter()
+                    dead = not w["proc"].is_alive()
+                    late = (w["case"] is not None and now - w["t0"] > self.hard_s) or \
+                           (not w["ready"] and now - w["t0"] > self.startup_s)
+                    if dead or late:
+                        case = w["case"]
+                        self._stop(w, kill=True)
+                        if case is not None:
+                            row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
+                            row.update(case_expectation(case, mdl.ModelOptions(**self.options)))
+                            how = "crashed" if dead and not late else f"exceeded the hard limit of {self.hard_s:g} s"
+                            row.update(outcome=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR,
+                                       label=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR, converged=False,
+                                       wall_time_s=now - w["t0"], elapsed_s=now - w["t0"], start="",
+                                       worker=w["proc"].pid,
+                                       reason=f"the worker {how} (soft limit {self.soft_s:g} s) and was "
+                                              f"killed; the case was not finished. Expected: {row['expected']}.",
+                                       message=f"worker {how}; killed and replaced")
+                            finish(row)
+                        else:
+                            failed_starts += 1
+                        if failed_starts > 3 * self.workers:
+                            raise RuntimeError(f"{failed_starts} worker processes died or hung before "
+                                               f"taking a case (startup limit {self.startup_s:g} s)")
+                        pool[pool.index(w)] = self._start()
+                        break
+        finally:
+            for w in pool:
+                self._stop(w, kill=w["case"] is not None)
+        return out
