@@ -105,6 +105,8 @@ TESTS = {
     "bvp/result.py": ["test_bvp_solve", "test_stiff_parts"],
     "bvp/problem.py": ["test_collocation_layout", "test_collocation", "test_stiff_parts"],
     "status.py": ["test_status", "test_outcomes"],
+    "execution/pool.py": ["test_pool", "test_sweep_rules", "test_envelope_checks"],
+    "studies/planner.py": ["test_planner", "test_runner_checks", "test_fit_checks", "test_envelope_checks"],
     "studies/sweep.py": ["test_sweep_rules", "test_inputs", "test_sweep", "test_outcomes"],
 }
 
@@ -971,9 +973,20 @@ def summarise(rows_by_module, equivalent, enumerated):
     return "\n".join(lines)
 
 
+def _module_path(m: str) -> str:
+    """A module of the package by its path under kinetic_bvp/ (scenes/incline/solver.py), or by its
+    file name alone when that is unique (solver.py)."""
+    if (REPO / PACKAGE / m).exists():
+        return m
+    hits = sorted(p.relative_to(REPO / PACKAGE).as_posix() for p in (REPO / PACKAGE).rglob(Path(m).name))
+    if len(hits) == 1:
+        return hits[0]
+    sys.exit(f"no module {PACKAGE}/{m}" + (f"; did you mean one of {', '.join(hits)}?" if hits else ""))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--modules", default="boundary,rheology,io",
+    ap.add_argument("--modules", default="physics/boundary,physics/rheology,io/files",
                     help="comma-separated module names of kinetic_bvp (with or without .py), or 'all'")
     ap.add_argument("--max-mutants", type=int, default=0,
                     help="per module: run a seeded random sample of this many (0 = all)")
@@ -1019,10 +1032,7 @@ def main(argv=None):
         modules = sorted(p.relative_to(REPO / PACKAGE).as_posix() for p in (REPO / PACKAGE).rglob("*.py")
                          if p.name != "__init__.py")
     else:
-        modules = [m if m.endswith(".py") else m + ".py" for m in args.modules.split(",") if m]
-    for m in modules:
-        if not (REPO / PACKAGE / m).exists():
-            sys.exit(f"no module {PACKAGE}/{m}")
+        modules = [_module_path(m if m.endswith(".py") else m + ".py") for m in args.modules.split(",") if m]
     equivalent = load_equivalent(args.equivalent)
 
     workroot = Path(args.workdir) if args.workdir else Path(tempfile.gettempdir()) / "mut" / (

@@ -214,7 +214,7 @@ class Collocation:
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                     "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10,
                     "ipopt.max_iter": 200, "ipopt.mu_strategy": "adaptive",
-                    "ipopt.mumps_scaling": 0}   # see InclineSolver._ipopt_options
+                    "ipopt.mumps_scaling": 0}   # see bvp/newton.py (Workspace._run)
             opts.update(options or {})
             nlp = {"x": self.w_sym, "p": self.P_sym, "f": 0, "g": self.g_sym}
             s = ca.nlpsol("colloc", "ipopt", nlp, opts)

@@ -32,7 +32,7 @@ import copy
 import difflib
 import math
 import re
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import yaml
@@ -40,52 +40,119 @@ import yaml
 from . import files as kio
 from ..physics import model as mdl
 from ..physics.constitutive import effective_restitution
+from ..scenes import DEFAULT_SCENE, SCENES
+from ..scenes.incline.numerics import Numerics
+from ..schema import key, spec_of
 
 
 class CaseError(ValueError):
     """A case file or override that cannot be run; the message says why and what is allowed."""
 
 
-# key: (default, lower, upper, lower_open, upper_open, meaning)
-INCLINE_KEYS = {
-    "inclination_deg": (None, 0.0, 90.0, True, True, "inclination of the base in degrees"),
-    "holdup": (None, 0.0, 1000.0, True, False, "volume of grains per unit base area, in diameters"),
-    "restitution": (0.60, 0.0, 1.0, True, True, "effective coefficient of restitution e"),
-    "normal_restitution": (None, 0.0, 1.0, True, False, "true normal restitution (with tangential_restitution)"),
-    "tangential_restitution": (None, -1.0, 1.0, False, False, "tangential restitution beta0 (eq. 12-14)"),
-    "chain_constant": (0.50, 0.0, 10.0, True, False, "chain-length constant c of eq. (17)"),
-    "bumpiness": (math.pi / 3, 0.0, math.pi / 2, True, False, "bumpiness psi of the base, radians"),
-    "top_pressure": (0.037, 0.0, 1.0, True, False, "top pressure / (rho_s g d), eq. (39)"),
-    "top_flux_coefficient": (1.0, 0.0, 10.0, False, False, "coefficient of eq. (41)"),
-}
-HEAP_KEYS = {
-    "inclination_deg": (None, 0.0, 90.0, True, True, "inclination of the heap surface in degrees"),
-    "width_over_d": (None, 0.0, 1e6, True, False, "channel width W/d"),
-    "sidewall_friction": (0.25, 0.0, 2.0, True, False, "sidewall friction coefficient mu_w"),
-    "yield_ratio": (0.40, 0.0, 2.0, True, False, "stress ratio alpha at the base of the flow"),
-    "restitution": (0.60, 0.0, 1.0, True, True, "effective coefficient of restitution e"),
-    "chain_constant": (0.50, 0.0, 10.0, True, False, "chain-length constant c"),
-}
+@dataclass(frozen=True)
+class InclineCase:
+    """The top-level keys of an incline case file (the ``model`` block is
+    :class:`~kinetic_bvp.physics.model.ModelOptions`, ``numerics``
+    :class:`~kinetic_bvp.scenes.incline.solver.Numerics`); each field's metadata holds its
+    allowed values, unit, meaning and reason (:func:`kinetic_bvp.schema.key`)."""
+
+    inclination_deg: float | None = key(None, unit="deg", meaning="inclination of the base in degrees",
+        interval=(0.0, 90.0, True, True), required=True,
+        why="no driving force at 0; 90 is a wall")
+    holdup: float | None = key(None, unit="d", meaning="volume of grains per unit base area, in diameters",
+        interval=(0.0, 1000.0, True, False), required=True,
+        why="grains per unit base area, in d; 1000 d is far beyond any measured flow")
+    restitution: float | None = key(0.6, meaning="effective coefficient of restitution e",
+        interval=(0.0, 1.0, True, True),
+        why="JB: \"We take e = 0.60\"; e = 1 dissipates nothing, so there is no steady flow")
+    normal_restitution: float | None = key(None, meaning="true normal restitution (with tangential_restitution)",
+        interval=(0.0, 1.0, True, False),
+        why="e of eq. (14), with `tangential_restitution` instead of `restitution`; at e = 0 eq. (14) gives no e_eff in (0, 1) for any beta_0")
+    tangential_restitution: float | None = key(None, meaning="tangential restitution beta0 (eq. 12-14)",
+        interval=(-1.0, 1.0, False, False),
+        why="beta_0 of eqs. (12)-(14), from -1 (smooth) to 1 (perfectly rough)")
+    chain_constant: float | None = key(0.5, meaning="chain-length constant c of eq. (17)",
+        interval=(0.0, 10.0, True, False),
+        why="JB: c = 0.50; the chain length of (20) vanishes at c = 0")
+    bumpiness: float | None = key(math.pi / 3, unit="rad", meaning="bumpiness psi of the base, radians",
+        interval=(0.0, math.pi / 2, True, False),
+        why="JB: psi = pi/3; psi = 0 is a flat wall with unbounded slip (37)")
+    top_pressure: float | None = key(0.037, unit="rho_s g d", meaning="top pressure / (rho_s g d), eq. (39)",
+        interval=(0.0, 1.0, True, False),
+        why="eq. (39), p = 0.037 rho_s g d at the top (NOTES.md)")
+    top_flux_coefficient: float | None = key(1.0, meaning="coefficient of eq. (41)",
+        interval=(0.0, 10.0, False, False),
+        why="eq. (41), coefficient 1 as printed (NOTES.md)")
+
+
+@dataclass(frozen=True)
+class HeapCase:
+    """The keys of a heap case file (the algebraic theory of :mod:`kinetic_bvp.scenes.heap.theory`)."""
+
+    inclination_deg: float | None = key(None, unit="deg", meaning="inclination of the heap surface in degrees",
+        interval=(0.0, 90.0, True, True), required=True,
+        why="the free surface's slope")
+    width_over_d: float | None = key(None, unit="d", meaning="channel width W/d",
+        interval=(0.0, 1000000.0, True, False), required=True,
+        why="the channel width W/d")
+    sidewall_friction: float | None = key(0.25, meaning="sidewall friction coefficient mu_w",
+        interval=(0.0, 2.0, True, False),
+        why="mu_w of Fig. 3")
+    yield_ratio: float | None = key(0.4, meaning="stress ratio alpha at the base of the flow",
+        interval=(0.0, 2.0, True, False),
+        why="alpha of Fig. 3, the stress ratio at the base of the flow")
+    restitution: float | None = key(0.6, meaning="effective coefficient of restitution e",
+        interval=(0.0, 1.0, True, True),
+        why="as for the incline")
+    chain_constant: float | None = key(0.5, meaning="chain-length constant c",
+        interval=(0.0, 10.0, True, False),
+        why="JB: c = 0.50")
+
+
+def _key_table(cls) -> dict:
+    """key -> (default, lower, upper, lower_open, upper_open, meaning), the form the checks read."""
+    return {k: (None if sp.required else sp.default, sp.lo, sp.hi, sp.lo_open, sp.hi_open, sp.meaning)
+            for k, sp in spec_of(cls).items()}
+
+
+def _ranges(cls) -> dict:
+    return {k: (int(sp.lo), int(sp.hi)) if sp.whole else (sp.lo, sp.hi)
+            for k, sp in spec_of(cls).items() if sp.interval}
+
+
+def _choices(cls) -> dict:
+    return {k: sp.choices for k, sp in spec_of(cls).items() if not sp.interval}
+
+
+#: The blocks of a case file and the dataclass that declares each (the order of docs/inputs.md).
+SCHEMA = (("incline", InclineCase), ("heap", HeapCase), ("model", mdl.ModelOptions), ("numerics", Numerics))
+
+
+def inputs_table() -> str:
+    """The table of every key of a case file, as docs/inputs.md shows it between its
+    ``ranges`` markers: generated from the dataclasses' field metadata (``tests/interface/test_ranges.py``
+    checks that the page holds exactly this text, and that the code behaves as it says)."""
+    lines = ["| block | key | allowed | default | unit | why |", "|---|---|---|---|---|---|"]
+    for block, cls in SCHEMA:
+        for k, sp in spec_of(cls).items():
+            lines.append(f"| {block} | `{k}` | {sp.allowed_text()} | {sp.default_text()} | {sp.unit} | {sp.why} |")
+    return "\n".join(lines) + "\n"
+
+
+# the checks' tables, generated from the dataclasses (docs/inputs.md is generated from them too)
+INCLINE_KEYS = _key_table(InclineCase)
+HEAP_KEYS = _key_table(HeapCase)
+CASE_KEYS = {"incline": INCLINE_KEYS, "heap": HEAP_KEYS}      # by scene (kinetic_bvp.scenes.SCENES)
 COMMON_KEYS = {"scene", "name", "description", "model", "numerics"}
 MAX_DESCRIPTION = 10000         # characters of the free-text description
 MAX_LIST_CASES = 10000          # entries of a hold-up (or heap inclination) list
 
-MODEL_RANGES = {
-    "branch_width": (0.0, 0.1), "chain_width": (0.0, 1.0),
-    "nu_switch": (0.3, 0.59), "nu_singular": (0.5, 0.74), "torquato_coefficient": (0.1, 5.0),
-}
-MODEL_CHOICES = {"branch_blend": ("consistent", "piecewise"), "chain_rule": ("max", "printed"),
-                 "eta_dense": ("leading", "gd99", "zero"), "base_dense": ("leading", "full")}
-NUMERICS_RANGES = {
-    "intervals": (4, 20000), "degree": (1, 7), "grading": (0.0, 1.0), "defect_tol": (1e-12, 1e-2),
-    "max_refinements": (0, 20), "max_intervals": (4, 200000), "ipopt_tol": (1e-14, 1e-4),
-    "max_iter": (1, 100000), "verify_tol": (1e-14, 1e-2), "anchor_inclination_deg": (1.0, 89.0),
-    "anchor_holdup": (0.1, 100.0), "ipopt_max_intervals": (0, 200000),
-    "path_defect_factor": (1.0, 1e8), "time_limit_s": (0.1, 86400.0),
-}
-NUMERICS_INTEGERS = {"intervals", "degree", "max_refinements", "max_intervals", "max_iter", "ipopt_max_intervals"}
-NUMERICS_CHOICES = {"scheme": ("radau", "legendre"), "transformed": (True, False),
-                    "method": ("auto", "newton", "ipopt")}
+MODEL_RANGES = _ranges(mdl.ModelOptions)
+MODEL_CHOICES = _choices(mdl.ModelOptions)
+NUMERICS_RANGES = _ranges(Numerics)
+NUMERICS_CHOICES = _choices(Numerics)
+NUMERICS_INTEGERS = {k for k, sp in spec_of(Numerics).items() if sp.whole}
+
 
 
 def _suggest(key, valid):
@@ -364,23 +431,23 @@ def resolve(case: dict) -> list[dict]:
     if not isinstance(case, dict):
         raise CaseError(f"a case is a mapping of keys to values, not {type(case).__name__}")
     case = copy.deepcopy(case)
-    scene = case.get("scene", "incline")
-    if not isinstance(scene, str) or scene not in ("incline", "heap"):
-        raise CaseError(f"scene = {scene!r} is not allowed: choose 'incline' or 'heap'")
-    keys = INCLINE_KEYS if scene == "incline" else HEAP_KEYS
+    scene = case.get("scene", DEFAULT_SCENE)
+    if not isinstance(scene, str) or scene not in SCENES:
+        raise CaseError(f"scene = {scene!r} is not allowed: choose " + " or ".join(map(repr, SCENES)))
+    sc = SCENES[scene]
+    keys = CASE_KEYS[scene]
     valid = set(keys) | COMMON_KEYS
     for k in case:
         if k not in valid:
             article = "an" if scene == "incline" else "a"
             raise CaseError(f"unknown key '{k}' for {article} {scene} case" + _suggest(k, valid))
-    if scene == "heap":
-        for k in ("model", "numerics"):
-            if k in case:
-                raise CaseError(f"'{k}' is not used by a heap case (the algebraic theory has no BVP)")
+    for k in ("model", "numerics"):
+        if k in case and k not in sc.blocks:
+            raise CaseError(f"'{k}' is not used by a {scene} case (the algebraic theory has no BVP)")
     out = {"scene": scene, "name": kio.check_path_part("name", case.get("name", "case"))}
     if "description" in case:
         out["description"] = check_free_text("description", case["description"])
-    list_key = "holdup" if scene == "incline" else "inclination_deg"
+    list_key = sc.list_key
     for k, spec in keys.items():
         default = spec[0]
         if k not in case:
@@ -404,7 +471,7 @@ def resolve(case: dict) -> list[dict]:
         else:
             _check_range(k, v, spec)
         out[k] = v
-    if scene == "incline":
+    if sc.bvp:
         has_true = ("normal_restitution" in case) or ("tangential_restitution" in case)
         if has_true:
             if "restitution" in case:
@@ -427,7 +494,6 @@ def resolve(case: dict) -> list[dict]:
                                 f"{case['tangential_restitution']} give an effective restitution {eff:.3f} "
                                 "outside (0, 1)")
             out["restitution"] = eff
-        from ..scenes.incline.solver import Numerics  # local import: solver imports config-free modules only
         mnames = {f.name for f in fields(mdl.ModelOptions)}
         nnames = {f.name for f in fields(Numerics)}
         model = _check_block("model", case.get("model"), MODEL_RANGES, MODEL_CHOICES, mnames)

@@ -29,6 +29,7 @@ from dataclasses import dataclass, asdict
 from . import backend as bk
 from . import boundary as bc
 from . import constitutive as ct
+from ..schema import key
 
 STATE_NAMES = ("S", "u", "nu", "Q", "T", "V")
 STATE_DESCRIPTIONS = {
@@ -72,15 +73,24 @@ class ModelOptions:
     nu_switch, nu_singular, torquato_coefficient: 0.49, 0.60, 0.63 in the paper.
     """
 
-    branch_width: float = 0.01
-    branch_blend: str = "consistent"
-    chain_rule: str = "max"
-    chain_width: float = 0.02
-    eta_dense: str = "leading"
-    base_dense: str = "leading"
-    nu_switch: float = ct.NU_SWITCH
-    nu_singular: float = ct.NU_SINGULAR
-    torquato_coefficient: float = ct.TORQUATO_COEFFICIENT
+    branch_width: float = key(0.01, interval=(0.0, 0.1, False, False),
+        why="width in nu of the blend at the switch; 0 is sharp (needs `branch_blend: piecewise`)")
+    branch_blend: str = key('consistent', choices=('consistent', 'piecewise'),
+        why="docs/model.md")
+    chain_rule: str = key('max', choices=('max', 'printed'),
+        why="NOTES.md: (33) read as max(d, formula)")
+    chain_width: float = key(0.02, interval=(0.0, 1.0, False, False),
+        why="smoothing of the chain-length rule")
+    eta_dense: str = key('leading', choices=('leading', 'gd99', 'zero'),
+        why="NOTES.md: eta to leading order in G in the dense branch")
+    base_dense: str = key('leading', choices=('leading', 'full'),
+        why="NOTES.md: F and B without their 1/G terms in the dense branch")
+    nu_switch: float = key(ct.NU_SWITCH, interval=(0.3, 0.59, False, False),
+        why="JB: the dense branch starts at nu = 0.49")
+    nu_singular: float = key(ct.NU_SINGULAR, interval=(0.5, 0.74, False, False),
+        why="JB: G = 0.63 nu/(0.60 - nu); 0.74 is the densest packing of spheres")
+    torquato_coefficient: float = key(ct.TORQUATO_COEFFICIENT, interval=(0.1, 5.0, False, False),
+        why="JB: the 0.63 of that G")
 
     def as_dict(self):
         return asdict(self)
@@ -177,9 +187,25 @@ def material_functions(nu, T, S, e, c, opts: ModelOptions) -> MaterialState:
         blend=s, J=blend(Jd, Jt), F=blend(Fd, Fb), B=blend(Bd, Bt))
 
 
+#: Position of each named parameter in a parameter vector (``theta[P.holdup]``).
+P = type("ParameterIndex", (), {name: i for i, name in enumerate(PARAMETER_NAMES)})()
+
+
 def unpack_parameters(theta):
     """Split a parameter vector (list, numpy array or CasADi column) into named entries."""
     return {name: theta[i] for i, name in enumerate(PARAMETER_NAMES)}
+
+
+def with_parameters(theta, **named):
+    """A copy of the numeric parameter vector theta with the named entries replaced
+    (``with_parameters(theta, holdup=10.0)``); an unknown name is a ``KeyError`` naming the valid ones."""
+    import numpy as np
+    out = np.array(theta, float)
+    for name, value in named.items():
+        if name not in PARAMETER_NAMES:
+            raise KeyError(f"{name!r} is not a parameter; the parameters are {', '.join(PARAMETER_NAMES)}")
+        out[PARAMETER_NAMES.index(name)] = value
+    return out
 
 
 def rhs_y(x, theta, opts: ModelOptions):

@@ -33,21 +33,21 @@ each edge.
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import csv
 import io as _io
 import json
 import math
-import multiprocessing as mp
 import os
 import time
 import traceback
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import planner
+from ..execution.pool import WorkerLost, WorkerPool, WorkerStartupError, spawn_context
 from ..physics import constitutive as ct
 from ..scenes.incline import starts as gs
 from ..scenes.incline import problem as inc
@@ -758,50 +758,33 @@ def result_row(case: dict, sol, diag: Diagnosis, start: str, wall: float) -> dic
     return row
 
 
-def _worker_main(conn, numerics_kw: dict, options_kw: dict, warm_radius: float, keep: int):
-    """Worker process: solve the cases sent on ``conn``; warm start from the nearest converged one."""
-    parent = os.getppid()
-    import threading
-    try:                                    # Linux: the kernel kills this worker if the parent dies,
-        import ctypes                       # even while CasADi holds the GIL in a long call
-        import signal
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL))   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+class _Worker:
+    """The state of one worker process (built by :class:`~kinetic_bvp.execution.pool.WorkerPool` in
+    the worker): one solver, and the converged cases it solved, to warm-start the next case from
+    the nearest of them (:func:`planner.nearest_within`)."""
 
-    def watch():                            # exit if the parent dies (no orphans)
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(1)
-    threading.Thread(target=watch, daemon=True).start()
-    from ..scenes.incline.solution import Solution
-    from ..scenes.incline.solver import InclineSolver, Numerics
-    solvers = {}
-    done = []                               # (vector, case id, Solution)
-    conn.send(("ready", os.getpid()))
-    while True:
-        try:
-            msg = conn.recv()
-        except EOFError:
-            return
-        if msg is None:
-            return
-        case = msg
+    def __init__(self, numerics_kw: dict, options_kw: dict, warm_radius: float, keep: int):
+        self.numerics_kw, self.options_kw, self.warm_radius, self.keep = numerics_kw, options_kw, warm_radius, keep
+        self.solver = None
+        self.done = []                      # (vector, case id, Solution)
+
+    def __call__(self, case: dict) -> dict:
+        from ..scenes.incline.solution import Solution
+        from ..scenes.incline.solver import InclineSolver, Numerics
         t0 = time.perf_counter()
         if case.get("_sleep_s"):             # test hook (tests/studies/test_envelope.py): a case that hangs
             time.sleep(float(case["_sleep_s"]))
         try:
-            sv = solvers.get("s")
-            if sv is None:
-                sv = solvers["s"] = InclineSolver(mdl.ModelOptions(**options_kw), Numerics(**numerics_kw))
+            if self.solver is None:
+                self.solver = InclineSolver(mdl.ModelOptions(**self.options_kw), Numerics(**self.numerics_kw))
+            sv = self.solver
             th = inc.theta_vector(case["inclination_deg"], case["holdup"], case["restitution"],
                                   case["chain_constant"], case["bumpiness"])
             v = case_vector(case)
             warm, start = None, "cold"
-            k, dk = planner.nearest_within(v, [x for x, _, _ in done], warm_radius)
+            k, dk = planner.nearest_within(v, [x for x, _, _ in self.done], self.warm_radius)
             if k is not None:
-                warm, start = done[k][2], f"warm from {done[k][1]} (distance {dk:.2f})"
+                warm, start = self.done[k][2], f"warm from {self.done[k][1]} (distance {dk:.2f})"
             try:
                 sol = sv.solve(th, warm=warm, cold_fallback=True)
             except Exception as err:  # noqa: BLE001 - reported as solver_error
@@ -810,17 +793,18 @@ def _worker_main(conn, numerics_kw: dict, options_kw: dict, warm_radius: float, 
                                        time.perf_counter() - t0)
             diag = classify(sol, warm)
             if sol.converged and diag.converged:
-                done.append((v, case.get("id"), sol))
-                if len(done) > keep:
-                    done.pop(0)
+                self.done.append((v, case.get("id"), sol))
+                if len(self.done) > self.keep:
+                    self.done.pop(0)
             row = result_row(case, sol, diag, start, time.perf_counter() - t0)
         except Exception as err:  # noqa: BLE001
             row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
-            row.update(case_expectation(case, mdl.ModelOptions(**options_kw)))
+            row.update(case_expectation(case, mdl.ModelOptions(**self.options_kw)))
             row.update(outcome=Status.SOLVER_ERROR, label=Status.SOLVER_ERROR, converged=False,
                        wall_time_s=time.perf_counter() - t0, start="",
                        reason=f"numerical: {type(err).__name__}: {err}", message=traceback.format_exc(limit=3))
-        conn.send(("result", row))
+        row.update(elapsed_s=time.perf_counter() - t0, worker=os.getpid())
+        return row
 
 
 class IsolatedRunner:
@@ -828,7 +812,8 @@ class IsolatedRunner:
 
     Each case runs under the solver's soft limit ``soft_s`` (``numerics.time_limit_s``); if a
     worker has not answered ``hard_s`` seconds after it received a case, it is killed and
-    replaced, and the case is reported as ``hard_timeout``.  Workers warm-start a case from
+    replaced, and the case is reported as ``hard_timeout`` (the pool is
+    :class:`~kinetic_bvp.execution.pool.WorkerPool`).  Workers warm-start a case from
     the nearest converged case they solved (:func:`case_vector` distance <= ``warm_radius``),
     with a cold fallback.  ``run(cases, on_result)`` returns the result rows in completion
     order and calls ``on_result(row)`` after each case.
@@ -843,97 +828,46 @@ class IsolatedRunner:
         self.numerics = dict(numerics or {}, time_limit_s=self.soft_s)
         self.options = dict(options or {})
         self.warm_radius, self.keep, self.startup_s = warm_radius, keep, startup_s
-        self.ctx = mp.get_context("spawn")
+        self.ctx = spawn_context()
 
-    def _start(self):
-        a, b = self.ctx.Pipe()
-        p = self.ctx.Process(target=_worker_main, args=(b, self.numerics, self.options, self.warm_radius, self.keep),
-                             daemon=True)
-        p.start()
-        b.close()
-        return {"proc": p, "conn": a, "case": None, "t0": time.perf_counter(), "ready": False}
-
-    @staticmethod
-    def _stop(w, kill=False):
-        p = w["proc"]
-        try:
-            if kill:
-                p.kill()
-            else:
-                w["conn"].send(None)
-        except (OSError, BrokenPipeError):
-            pass
-        p.join(timeout=5)
-        if p.is_alive():
-            p.kill()
-            p.join(timeout=5)
-        w["conn"].close()
+    def _lost_row(self, case: dict, err: WorkerLost) -> dict:
+        """The row of a case whose worker died or overran the hard limit."""
+        late = "hard limit" in err.how
+        row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
+        row.update(case_expectation(case, mdl.ModelOptions(**self.options)))
+        how = f"exceeded the hard limit of {self.hard_s:g} s" if late else "crashed"
+        row.update(outcome=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR,
+                   label=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR, converged=False,
+                   wall_time_s=err.elapsed_s, elapsed_s=err.elapsed_s, start="", worker=err.pid,
+                   reason=f"the worker {how} (soft limit {self.soft_s:g} s) and was "
+                          f"killed; the case was not finished. Expected: {row['expected']}.",
+                   message=f"worker {how}; killed and replaced")
+        return row
 
     def run(self, cases: list[dict], on_result=None) -> list[dict]:
-        from multiprocessing.connection import wait
-        todo = deque(cases)
         out = []
-        pool = [self._start() for _ in range(min(self.workers, max(1, len(cases))))]
-        failed_starts = 0
-
-        def finish(row):
-            out.append(row)
-            if on_result:
-                on_result(row)
+        pool = WorkerPool(_Worker, (self.numerics, self.options, self.warm_radius, self.keep),
+                          workers=min(self.workers, max(1, len(cases))), hard_s=self.hard_s,
+                          startup_s=self.startup_s, ctx=self.ctx)
         try:
-            while todo or any(w["case"] is not None for w in pool):
-                for w in pool:
-                    if w["ready"] and w["case"] is None and todo:
-                        w["case"] = todo.popleft()
-                        w["t0"] = time.perf_counter()
-                        try:
-                            w["conn"].send(w["case"])
-                        except (OSError, BrokenPipeError):
-                            pass            # the worker died while idle: found dead below, case reported
-                ready = wait([w["conn"] for w in pool], timeout=0.5)
-                for w in pool:
-                    if w["conn"] in ready:
-                        try:
-                            kind, val = w["conn"].recv()
-                        except (EOFError, OSError):
-                            kind, val = "dead", None
-                        if kind == "ready":
-                            w["ready"] = True
-                        elif kind == "result":
-                            val["elapsed_s"] = time.perf_counter() - w["t0"]
-                            val["worker"] = w["proc"].pid
-                            w["case"] = None
-                            finish(val)
-                            continue
-                        if kind != "dead":
-                            continue
-                    now = time.perf_counter()
-                    dead = not w["proc"].is_alive()
-                    late = (w["case"] is not None and now - w["t0"] > self.hard_s) or \
-                           (not w["ready"] and now - w["t0"] > self.startup_s)
-                    if dead or late:
-                        case = w["case"]
-                        self._stop(w, kill=True)
-                        if case is not None:
-                            row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
-                            row.update(case_expectation(case, mdl.ModelOptions(**self.options)))
-                            how = "crashed" if dead and not late else f"exceeded the hard limit of {self.hard_s:g} s"
-                            row.update(outcome=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR,
-                                       label=Status.HARD_TIMEOUT if late else Status.SOLVER_ERROR, converged=False,
-                                       wall_time_s=now - w["t0"], elapsed_s=now - w["t0"], start="",
-                                       worker=w["proc"].pid,
-                                       reason=f"the worker {how} (soft limit {self.soft_s:g} s) and was "
-                                              f"killed; the case was not finished. Expected: {row['expected']}.",
-                                       message=f"worker {how}; killed and replaced")
-                            finish(row)
-                        else:
-                            failed_starts += 1
-                        if failed_starts > 3 * self.workers:
-                            raise RuntimeError(f"{failed_starts} worker processes died or hung before "
-                                               f"taking a case (startup limit {self.startup_s:g} s)")
-                        pool[pool.index(w)] = self._start()
-                        break
+            futs = {}
+            for case in cases:
+                f = pool.submit(case)
+                futs[f] = case
+            for f in cf.as_completed(futs):
+                case = futs[f]
+                try:
+                    row = f.result()
+                except WorkerLost as err:
+                    row = self._lost_row(case, err)
+                except WorkerStartupError as err:
+                    raise RuntimeError(str(err)) from None
+                out.append(row)
+                if on_result:
+                    on_result(row)
+        except BaseException:
+            pool.terminate()
+            raise
         finally:
-            for w in pool:
-                self._stop(w, kill=w["case"] is not None)
+            pool.shutdown(wait=True)
         return out

@@ -115,7 +115,7 @@ FIT_OPTIONS = {
     "ipopt": ({}, None),             # further IPOPT options, passed as they are
 }
 FIT_INTEGERS = ("intervals", "max_iter", "stage_max_iter", "print_level", "max_passes", "lm_max_iter")
-HOLDUP_INDEX = mdl.PARAMETER_NAMES.index("holdup")
+HOLDUP_INDEX = mdl.P.holdup
 
 
 # ---------------------------------------------------------------------------

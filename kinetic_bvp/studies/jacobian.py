@@ -35,10 +35,12 @@ from pathlib import Path
 import numpy as np
 
 from ..io import config as cfg
+from ..scenes import scene_of
 from ..scenes.incline import starts as gs
 from ..scenes.incline import problem as inc
 from ..io import files as io
 from ..bvp.mesh import graded_mesh, mesh_nodes
+from ..physics import model as mdl
 
 DENSE_LIMIT = 6000
 
@@ -52,7 +54,7 @@ def _first_case(case_or_path, overrides=()):
         cases = cfg.resolve(cfg.apply_overrides(case, overrides))
     else:
         cases = cfg.load_cases(case_or_path, overrides)
-    if cases[0]["scene"] != "incline":
+    if not scene_of(cases[0]).bvp:
         raise cfg.CaseError("the Jacobian report is for incline cases (a heap case has no BVP)")
     return cases[0]
 
@@ -235,7 +237,7 @@ def jacobian_report(case_or_path, at: str = "solution", overrides=(), fd: bool =
     rep = {
         "case": case.get("name", "case") + "/" + case.get("id", ""),
         "at": at, "point": note,
-        "inclination_deg": math.degrees(th[0]), "holdup": float(th[1]),
+        "inclination_deg": math.degrees(th[mdl.P.inclination_rad]), "holdup": float(th[mdl.P.holdup]),
         "intervals": col.N, "degree": col.K, "scheme": col.scheme,
         "rows": int(n), "columns": int(m), "unknowns": int(col.n_w),
         "nnz_structural": int(sp.nnz()), "nnz_numeric": int(np.count_nonzero(Js.data)),

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import planner
 from ..io import config as cfg
+from ..scenes import scene_of
 from ..io import files as io
 from ..physics import model as mdl
 from ..status import Status
@@ -191,7 +192,7 @@ def run_file(path, outdir, overrides=(), echo=print, plots: bool = False, sensit
     cases = cfg.load_cases(path, overrides)
     outdir = io.prepare_output_dir(outdir)
     failures = 0
-    if cases[0]["scene"] == "heap":
+    if not scene_of(cases[0]).bvp:           # the algebraic heap theory
         for case in cases:
             res = run_heap_case(case)
             d = io.confined(outdir, case["name"], case["id"])

@@ -21,8 +21,8 @@ rewritten atomically after every case.
 Parallelism: incline cases that differ only in hold-up form a chain run in one
 task (one worker), by :func:`runner.solve_incline_cases` (continuation along
 hold-up).  Tasks are submitted to any executor with ``submit`` returning a
-``concurrent.futures.Future`` (default: a ``ProcessPoolExecutor``; a Dask
-``Client(...).get_executor()`` works too).  CasADi objects never cross process
+``concurrent.futures.Future`` (default: the studies' one process pool,
+:class:`~kinetic_bvp.execution.pool.WorkerPool`; a Dask ``Client(...).get_executor()`` works too).  CasADi objects never cross process
 boundaries: a task receives plain case dicts and builds its solvers in the
 worker (cached per process and thread).  Workers write the per-case files
 themselves (the output folder must be on a file system they share with the
@@ -48,7 +48,9 @@ from pathlib import Path
 
 import yaml
 
+from ..execution.pool import MAIN_GUARD_HINT, WorkerLost, WorkerPool
 from ..io import config as cfg
+from ..scenes import DEFAULT_SCENE, SCENES, scene_of
 from ..io import files as io
 from ..status import Status
 
@@ -208,7 +210,7 @@ def _expand(spec_or_path, max_cases):
         combos = list(zip(*values))
     else:
         total = math.prod(len(v) for v in values)
-        base_list = base.get("holdup" if base.get("scene", "incline") == "incline" else "inclination_deg")
+        base_list = base.get(scene_of(base).list_key) if base.get("scene", DEFAULT_SCENE) in SCENES else None
         total *= len(base_list) if isinstance(base_list, list) and base_list else 1
         if max_cases is not None and total > max_cases:
             raise cfg.CaseError(f"the sweep would create {total} cases: at most {max_cases} "
@@ -230,7 +232,7 @@ def _expand(spec_or_path, max_cases):
             if sc.hash in seen:          # the same case twice (e.g. repeated values): run it once
                 continue
             seen[sc.hash] = sc.index
-            list_key = "holdup" if case["scene"] == "incline" else "inclination_deg"
+            list_key = scene_of(case).list_key
             if list_key not in inputs and isinstance(base.get(list_key), list):
                 sc.inputs[list_key] = case[list_key]     # the base's list: each entry is a case
             sc.chain = chain_key(case)
@@ -241,10 +243,12 @@ def _expand(spec_or_path, max_cases):
 
 
 def chain_key(case: dict) -> str:
-    """Incline cases with the same key differ only in hold-up: one continuation chain."""
-    if case["scene"] != "incline":
-        return "heap:" + case_hash(case)
-    return "incline:" + case_hash({k: v for k, v in case.items() if k not in ("holdup", "id")})
+    """Cases of a chained scene with the same key differ only in its list key (the incline's
+    hold-up): one continuation chain.  Other cases are chains of one."""
+    sc = scene_of(case)
+    if not sc.chained:
+        return f"{sc.name}:" + case_hash(case)
+    return f"{sc.name}:" + case_hash({k: v for k, v in case.items() if k not in (sc.list_key, "id")})
 
 
 # ---------------------------------------------------------------------------
@@ -260,16 +264,10 @@ def _solver_cache() -> dict:
     return _LOCAL.cache
 
 
-def _watch_parent():
-    """Exit this worker if the process that started it dies (no orphans writing after a kill)."""
-    parent = os.getppid()
-
-    def loop():
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(1)
-    threading.Thread(target=loop, daemon=True).start()
+def _chain_handler():
+    """The handler of a sweep's worker process (:class:`~kinetic_bvp.execution.pool.WorkerPool`):
+    a task is (items, outdir, plot), run by :func:`run_chain`."""
+    return lambda task: run_chain(*task)
 
 
 def _row_from_summary(summary: dict, h: str) -> dict:
@@ -328,7 +326,7 @@ def run_chain(items: list[dict], outdir: str, plot: bool = False) -> list[dict]:
         rows.append(_row_from_summary(s, it["hash"]))
 
     todo = list(items)
-    if items and items[0]["case"]["scene"] == "heap":
+    if items and not scene_of(items[0]["case"]).bvp:
         for it in todo:
             try:
                 record(it, heap_result=runner.run_heap_case(it["case"]))
@@ -510,7 +508,8 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
 
     ``executor``: any object with ``submit(fn, *args)`` returning a
     ``concurrent.futures.Future`` (e.g. ``distributed.Client(addr).get_executor()``);
-    default a ``ProcessPoolExecutor(workers)`` (spawned processes).  ``echo``
+    default the studies' own pool, :class:`~kinetic_bvp.execution.pool.WorkerPool` with
+    ``workers`` spawned processes that exit when this one dies.  ``echo``
     receives log lines ("skipped ..."); default: print to stderr.
     """
     t0 = time.perf_counter()
@@ -545,9 +544,7 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
     bar = _progress_bar(len(todo), use_tqdm)
     own = executor is None
     if own:
-        import multiprocessing as mp
-        executor = cf.ProcessPoolExecutor(max_workers=max(1, int(workers)), mp_context=mp.get_context("spawn"),
-                                          initializer=_watch_parent)
+        executor = WorkerPool(_chain_handler, (), workers=workers)
     pending = {c.hash: c for c in todo}
 
     def finish(c: SweepCase, row: dict):
@@ -566,7 +563,8 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
     try:
         for chain in order:
             items = [{"case": c.case, "hash": c.hash, "inputs": c.inputs} for c in chain]
-            futures[executor.submit(run_chain, items, str(outdir), plot)] = chain
+            task = (items, str(outdir), plot)
+            futures[executor.submit(task) if own else executor.submit(run_chain, *task)] = chain
         not_done = set(futures)
         while not_done:
             done, not_done = cf.wait(not_done, timeout=poll_s, return_when=cf.FIRST_COMPLETED)
@@ -589,9 +587,7 @@ def _run_sweep(cases, outdir, workers, executor, retry_failed, plot, echo, use_t
     except BaseException:
         # interrupted (Ctrl-C, SIGTERM): stop our workers now; finished cases are on disk
         if own:
-            for proc in list(getattr(executor, "_processes", {}).values()):
-                proc.terminate()
-            executor.shutdown(wait=False, cancel_futures=True)
+            executor.terminate()
             own = False
         raise
     finally:
@@ -606,9 +602,9 @@ def task_failure_text(err: BaseException) -> str:
     """Why a worker's task failed, with what to try when the worker process itself died."""
     from concurrent.futures.process import BrokenProcessPool
     text = f"{type(err).__name__}: {str(err).rstrip('.')}"
-    if isinstance(err, BrokenProcessPool):
-        text += (". The worker processes died (killed, out of memory, or failing to start). Run from a "
-                 "script, the call to run_sweep must be under `if __name__ == \"__main__\":`, because the "
-                 "workers are spawned and import the main script again (Python's multiprocessing)")
+    if isinstance(err, BrokenProcessPool):        # an external executor's processes
+        text += (". The worker processes died (killed, out of memory, or failing to start). " + MAIN_GUARD_HINT)
+    elif isinstance(err, WorkerLost):
+        text += ". Killed, out of memory, or a crash in the solver: run the case alone (kinetic-bvp run) to see"
     return text
 

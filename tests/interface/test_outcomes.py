@@ -303,14 +303,22 @@ def test_heap_bad_input_exit_2(cli, tmp_path):
 # planted exception reaches them; the spawned workers are exercised in tests/interface/test_commands.py)
 # ---------------------------------------------------------------------------
 class _InProcessPool(cf.ThreadPoolExecutor):
-    def __init__(self, max_workers=None, mp_context=None, initializer=None):
+    """Stands in for the studies' WorkerPool: the same handler, in a thread of this process."""
+
+    def __init__(self, factory, args=(), workers=1, **kw):
         super().__init__(max_workers=1)
+        self.handler = factory(*args)
+
+    def submit(self, task):
+        return super().submit(self.handler, task)
+
+    def terminate(self):
+        self.shutdown(wait=False, cancel_futures=True)
 
 
 @pytest.fixture
 def in_process(monkeypatch):
-    monkeypatch.setattr(sweep, "cf", types.SimpleNamespace(ProcessPoolExecutor=_InProcessPool, wait=cf.wait,
-                                                           FIRST_COMPLETED=cf.FIRST_COMPLETED))
+    monkeypatch.setattr(sweep, "WorkerPool", _InProcessPool)
 
 
 def _heap_sweep(tmp_path):

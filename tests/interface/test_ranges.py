@@ -198,3 +198,19 @@ def test_true_restitutions_with_no_real_effective_restitution_are_refused_clearl
     msg = str(err.value)
     assert "normal_restitution = 0.5" in msg and "tangential_restitution = 0.0" in msg
     assert "nan" not in msg and "no real effective restitution" in msg
+
+
+def test_the_table_in_the_docs_is_the_one_generated_from_the_dataclasses():
+    # docs/inputs.md's table is written by config.inputs_table() from the fields' metadata, which the
+    # checks read too: an edited range, default or reason in either place without the other fails here
+    text = DOC.read_text(encoding="utf-8")
+    body = text.split("<!-- ranges:begin -->\n", 1)[1].split("<!-- ranges:end -->", 1)[0]
+    assert body == config.inputs_table()
+
+
+def test_every_key_of_every_block_has_its_spec():
+    # a field added to ModelOptions or Numerics without key(...) metadata would be accepted by no check
+    from dataclasses import fields
+    for block, cls in config.SCHEMA:
+        from kinetic_bvp.schema import spec_of
+        assert set(spec_of(cls)) == {f.name for f in fields(cls)}, block

@@ -574,42 +574,29 @@ class WorkerSolver:
         return s
 
 
-class FakeConn:
-    def __init__(self, msgs):
-        self.msgs, self.sent = list(msgs), []
-
-    def send(self, x):
-        self.sent.append(x)
-
-    def recv(self):
-        if not self.msgs:
-            raise EOFError
-        return self.msgs.pop(0)
-
-
 def _case(cid, incl, hold, **material):
     return dict(id=cid, inclination_deg=float(incl), holdup=float(hold), **dict(PAPER, **material))
 
 
+def _serve(worker, cases):
+    """The rows the pool's worker process would send back: the worker's handler on each case in turn."""
+    return [worker(c) for c in cases]
+
+
 def test_worker_warm_starts_from_the_nearest_converged_case(monkeypatch):
-    import ctypes
-    import threading
     made = []
 
     def make(*a, **k):
         made.append(WorkerSolver(*a, **k))
         return made[-1]
     monkeypatch.setattr(solver_mod, "InclineSolver", make)
-    monkeypatch.setattr(ctypes, "CDLL", lambda *a, **k: (_ for _ in ()).throw(OSError("no prctl here")))
-    monkeypatch.setattr(threading, "Thread", lambda *a, **k: types.SimpleNamespace(start=lambda: None))
     cases = [_case("a", 22.0, 5.0), _case("b", 22.5, 5.0), _case("c", 31.0, 50.0), _case("d", 31.2, 50.0),
              _case("e", 22.4, 5.0), _case("f", 33.0, 5.0), _case("g", 29.0, 50.0), _case("h", 29.1, 50.0)]
-    conn = FakeConn(cases + [None])
-    env._worker_main(conn, {"time_limit_s": 2.0}, {}, 0.35, 400)
-    assert conn.sent[0][0] == "ready" and len(made) == 1            # one solver for all the cases
+    out = _serve(env._Worker({"time_limit_s": 2.0}, {}, 0.35, 400), cases)
+    assert len(made) == 1                                             # one solver for all the cases
     assert made[0].numerics.time_limit_s == 2.0
-    rows = {v["id"]: v for k, v in conn.sent[1:]}
-    assert [k for k, v in conn.sent[1:]] == ["result"] * 8
+    rows = {v["id"]: v for v in out}
+    assert len(out) == 8 and all(v["worker"] == os.getpid() and v["elapsed_s"] >= 0 for v in out)
     assert rows["a"]["start"] == "cold"
     assert rows["b"]["start"].startswith("warm from a (distance ")
     assert rows["c"]["start"] == "cold"                               # farther than warm_radius
@@ -626,19 +613,13 @@ def test_worker_warm_starts_from_the_nearest_converged_case(monkeypatch):
 
 
 def test_worker_keeps_only_the_last_converged_cases(monkeypatch):
-    import ctypes
-    import threading
     made = []
     monkeypatch.setattr(solver_mod, "InclineSolver", lambda *a: made.append(WorkerSolver(*a)) or made[-1])
-    monkeypatch.setattr(ctypes, "CDLL", lambda *a, **k: (_ for _ in ()).throw(OSError("no prctl here")))
-    monkeypatch.setattr(threading, "Thread", lambda *a, **k: types.SimpleNamespace(start=lambda: None))
-    conn = FakeConn([_case("a", 22.0, 5.0), _case("b", 24.0, 5.0), _case("c", 22.1, 5.0)])
-    env._worker_main(conn, {}, {}, 0.35, 1)                         # keep = 1: only b is kept
-    rows = {v["id"]: v for k, v in conn.sent[1:]}
+    out = _serve(env._Worker({}, {}, 0.35, 1), [_case("a", 22.0, 5.0), _case("b", 24.0, 5.0), _case("c", 22.1, 5.0)])
+    rows = {v["id"]: v for v in out}                                # keep = 1: only b is kept
     assert rows["c"]["start"].startswith("warm from b (")
-    conn = FakeConn([_case("a", 22.0, 5.0), _case("b", 22.1, 5.0)])
-    env._worker_main(conn, {}, {}, 0.0, 400)                        # warm_radius 0: always cold
-    assert [v["start"] for k, v in conn.sent[1:]] == ["cold", "cold"]
+    out = _serve(env._Worker({}, {}, 0.0, 400), [_case("a", 22.0, 5.0), _case("b", 22.1, 5.0)])
+    assert [v["start"] for v in out] == ["cold", "cold"]             # warm_radius 0: always cold
 
 
 def test_runner_spawns_and_checks_its_limits():
@@ -695,18 +676,19 @@ def test_runner_two_workers_return_every_case(monkeypatch):
 
 
 def test_runner_gives_up_when_workers_die_before_taking_a_case(monkeypatch):
+    from kinetic_bvp.execution import pool
     r = _forked_runner(monkeypatch, workers=1, soft_s=1.0, hard_s=2.0)
-    monkeypatch.setattr(env, "_worker_main", lambda *a: os._exit(3))
+    monkeypatch.setattr(env, "_Worker", lambda *a: os._exit(3))
     starts = []
-    start = r._start
+    start = pool.WorkerPool._start
 
-    def counted():
+    def counted(self):
         starts.append(1)
         if len(starts) > 20:
             raise AssertionError("workers restarted without end")
-        return start()
-    r._start = counted
-    with pytest.raises(RuntimeError, match="died or hung before taking a case"):
+        return start(self)
+    monkeypatch.setattr(pool.WorkerPool, "_start", counted)
+    with pytest.raises(RuntimeError, match="died or hung before taking a task"):
         r.run([_case("x", 22, 5)])
     assert len(starts) == 4                    # 1 + 3 replacements: more than 3 per worker give up
 

@@ -203,8 +203,8 @@ def test_lock_files_are_closed_not_left_to_the_garbage_collector(tmp_path):
 
 # --------------------------------------------------------------------------- workers
 WATCHED = ("import time\n"
-           "from kinetic_bvp.studies import sweep\n"
-           "sweep._watch_parent()\n"
+           "from kinetic_bvp.execution import pool\n"
+           "pool.watch_parent()\n"
            "print('watching', flush=True)\n"
            "time.sleep(60)\n")
 PARENT = ("import subprocess, sys, time\n"
@@ -249,7 +249,7 @@ def test_a_worker_whose_parent_dies_exits_and_idles_until_then():
 def test_a_worker_that_finishes_is_not_kept_alive_by_its_watchdog():
     """The watchdog thread is a daemon (mutant: daemon=False, which kept every finished worker
     process alive for as long as the sweep runs)."""
-    code = "from kinetic_bvp.studies import sweep; sweep._watch_parent(); print('done')"
+    code = "from kinetic_bvp.execution import pool; pool.watch_parent(); print('done')"
     r = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True, timeout=10)
     assert r.returncode == 0 and r.stdout == "done\n", r.stderr
 
@@ -311,8 +311,7 @@ def test_ctrl_c_terminates_the_workers_at_once_and_is_raised(tmp_path, monkeypat
     def interrupted(*a, **kw):
         workers.extend(p for p in mp.active_children() if p not in before)
         raise KeyboardInterrupt
-    monkeypatch.setattr(sweep, "cf", types.SimpleNamespace(ProcessPoolExecutor=cf.ProcessPoolExecutor, wait=interrupted,
-                                                           FIRST_COMPLETED=cf.FIRST_COMPLETED))
+    monkeypatch.setattr(sweep, "cf", types.SimpleNamespace(wait=interrupted, FIRST_COMPLETED=cf.FIRST_COMPLETED))
     with pytest.raises(KeyboardInterrupt):
         sweep.run_sweep({"base": HEAP, "vary": {"width_over_d": [50, 100]}}, tmp_path,
                         echo=lambda s: None, use_tqdm=False)
@@ -460,4 +459,4 @@ def test_an_unguarded_script_is_told_to_use_the_main_guard(tmp_path):
                       f"run_sweep({{'base': {str(ROOT / 'configs' / 'fig1_25deg.yaml')!r}, 'mode': 'grid', "
                       f"'vary': {{'holdup': [9, 10]}}}}, {str(tmp_path / 'out')!r}, workers=1)\n")
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert "BrokenProcessPool" in r.stderr and 'if __name__ == "__main__":' in r.stderr, r.stderr[-2000:]
+    assert "WorkerStartupError" in r.stderr and 'if __name__ == "__main__":' in r.stderr, r.stderr[-2000:]

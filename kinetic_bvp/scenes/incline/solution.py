@@ -80,13 +80,13 @@ class Solution:
     def holdup(self):
         if self.theta is None:           # a Solution that was never solved
             return float("nan")
-        return float(self.theta[mdl.PARAMETER_NAMES.index("holdup")])
+        return float(self.theta[mdl.P.holdup])
 
     @property
     def inclination_deg(self):
         if self.theta is None:
             return float("nan")
-        return math.degrees(self.theta[0])
+        return math.degrees(self.theta[mdl.P.inclination_rad])
 
     def _profiles(self):
         opts = self.options

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -42,34 +41,9 @@ from ...bvp.driver import refine, refit
 from ...bvp.error import DefectControl, relative_defect
 from ...bvp.mesh import MeshFunction, graded_mesh, halved, mesh_nodes
 from ...bvp.newton import SolvePolicy, Workspace, wall_budget
+from .numerics import Numerics  # noqa: F401  (re-exported: solver.Numerics)
 from .solution import Solution
 from ...status import Status
-
-
-@dataclass(frozen=True)
-class Numerics:
-    """Numerical settings of a solve (the ``numerics`` block of a case file)."""
-
-    # defaults chosen by the work-precision study (docs/benchmarks.md): Gauss-Legendre of
-    # degree 3 (order 6) from 50 intervals, refined until the defect is below 1e-3, gives H and U
-    # within 2e-7 of the converged values on the Fig. 1 cases at a fraction of the former cost
-    intervals: int = 50
-    degree: int = 3
-    scheme: str = "legendre"
-    grading: float = 0.5
-    transformed: bool = True
-    defect_tol: float = 1e-3
-    max_refinements: int = 8
-    max_intervals: int = 4000
-    ipopt_tol: float = 1e-10
-    max_iter: int = 200
-    verify_tol: float = 1e-6
-    anchor_inclination_deg: float = 22.0
-    anchor_holdup: float = 3.0
-    ipopt_max_intervals: int = 200
-    path_defect_factor: float = 100.0
-    time_limit_s: float = 120.0
-    method: str = "auto"
 
 
 #: Budget (s) of a cold start where eq. (26) rules out a dense core: only shooting for a dilute
@@ -342,8 +316,7 @@ class InclineSolver:
         """A solution at (inclination, hold-up) with the case's material, from the dense-core
         guess (``how="guess"``) or by shooting (``"shoot"``), solved by collocation."""
         nm = self.numerics
-        th = np.array(theta, float)
-        th[0], th[1] = math.radians(inclination_deg), holdup
+        th = mdl.with_parameters(theta, inclination_rad=math.radians(inclination_deg), holdup=holdup)
         if how == "guess":
             build = lambda tn: gs.dense_core_guess(th, self.options, tn)        # noqa: E731
         else:
@@ -418,7 +391,7 @@ class InclineSolver:
                 # for one by shooting, within a short budget, and say what was expected
                 candidates = [c for c in candidates if c[0] == "shoot"]
                 self._deadline = min(self._deadline, t_start + HOPELESS_COLD_START_S)
-            elif (holdup := float(theta[mdl.PARAMETER_NAMES.index("holdup")])) < MONOLAYER_HOLDUP:
+            elif (holdup := float(theta[mdl.P.holdup])) < MONOLAYER_HOLDUP:
                 hopeless = {"text": thin_flow_text(holdup), "thin": True}
                 self._deadline = min(self._deadline, t_start + HOPELESS_COLD_START_S)
             for how, incl, hold in candidates:
@@ -446,10 +419,9 @@ class InclineSolver:
                     break
                 anchor_sol = Solution.from_mesh(th_a, fun_a, H_a, self, {"status": "anchor"})
                 legs = [theta]
-                ih = mdl.PARAMETER_NAMES.index("holdup")
-                if how == "guess" and th_a[ih] != theta[ih] and th_a[0] != theta[0]:
-                    mid = np.array(theta, float)
-                    mid[ih] = th_a[ih]               # first in inclination, then in hold-up
+                ih, ii = mdl.P.holdup, mdl.P.inclination_rad
+                if how == "guess" and th_a[ih] != theta[ih] and th_a[ii] != theta[ii]:
+                    mid = mdl.with_parameters(theta, holdup=th_a[ih])    # first in inclination, then in hold-up
                     legs = [mid, theta]
                 cont_path = []
                 th_from, sol_from = th_a, anchor_sol
