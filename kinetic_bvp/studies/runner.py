@@ -158,19 +158,19 @@ def run_heap_case(case: dict) -> dict:
 
 
 def _diagnosis(sol) -> dict:
-    """The physical diagnosis of a solve (:func:`kinetic_bvp.studies.envelope.classify`) for summary.json:
+    """The physical diagnosis of a solve (:func:`kinetic_bvp.scenes.incline.diagnosis.classify`) for summary.json:
     its label (dense, near_jamming, chain_reaches_depth, ... or the failure's class), flags,
     reason and, for every case, what the dense-core rheology expects (eq. 26)."""
-    from . import envelope
+    from ..scenes.incline import diagnosis
     out = {"label": None, "flags": [], "reason": "", "expected": "", "nu_core_eq26": None,
            "dense_core_max_inclination_deg": None}
     try:
-        d = envelope.classify(sol)
+        d = diagnosis.classify(sol)
         out.update(label=d.label, flags=list(d.flags), reason=d.reason)
     except Exception as err:  # noqa: BLE001 - a diagnosis must not lose the solution
         out["reason"] = f"no diagnosis: {type(err).__name__}: {err}"
     try:
-        ex = envelope.expectation(sol.theta, sol.solver.options if sol.solver is not None else None)
+        ex = diagnosis.expectation(sol.theta, sol.solver.options if sol.solver is not None else None)
         out.update(expected=ex["text"], nu_core_eq26=ex["nu_core"],
                    dense_core_max_inclination_deg=ex["dense_core_max_inclination_deg"])
     except Exception as err:  # noqa: BLE001

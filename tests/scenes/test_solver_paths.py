@@ -50,7 +50,7 @@ def test_continuation_reports_the_step_cap(solved):
 
 def test_an_expectation_that_cannot_be_formed_rules_nothing_out(monkeypatch, solved):
     sv, th, _ = solved
-    from kinetic_bvp.studies import envelope
+    from kinetic_bvp.scenes.incline import diagnosis as envelope
 
     def boom(*a, **k):
         raise ArithmeticError("planted")

@@ -23,6 +23,7 @@ from types import SimpleNamespace
 import pytest
 
 from kinetic_bvp.io import config as cfg
+from kinetic_bvp.scenes.incline import diagnosis
 from kinetic_bvp.studies import envelope, runner
 from kinetic_bvp.scenes.heap import theory as heap
 from kinetic_bvp.io import files as kio
@@ -299,12 +300,12 @@ def test_a_diagnosis_that_raises_does_not_lose_the_rest(solved, monkeypatch):
 
     def boom(*a, **k):
         raise ZeroDivisionError("planted")
-    monkeypatch.setattr(envelope, "classify", boom)
+    monkeypatch.setattr(diagnosis, "classify", boom)
     d = runner._diagnosis(sol)
     assert d["label"] is None and d["reason"] == "no diagnosis: ZeroDivisionError: planted"
     assert d["expected"].startswith("a dense core is possible")
     monkeypatch.undo()
-    monkeypatch.setattr(envelope, "expectation", boom)
+    monkeypatch.setattr(diagnosis, "expectation", boom)
     d = runner._diagnosis(sol)
     assert d["label"] == "dense" and d["expected"] == "no expectation: ZeroDivisionError: planted"
     assert d["nu_core_eq26"] is None
@@ -360,7 +361,7 @@ def _plant_reason(monkeypatch, reason):
     def classify(sol, *a, **k):
         d = orig(sol, *a, **k)
         return d if sol.converged else SimpleNamespace(label=d.label, flags=d.flags, reason=reason(sol))
-    monkeypatch.setattr(envelope, "classify", classify)
+    monkeypatch.setattr(diagnosis, "classify", classify)
 
 
 def test_run_file_incline_counts_failures_and_says_why(tmp_path, monkeypatch):

@@ -9,6 +9,7 @@ import numpy as np
 from . import problem as inc
 from ...physics import model as mdl
 from ...bvp.mesh import MeshFunction
+from ...bvp.verify import reintegration_mismatch
 from ...status import Status
 
 PROFILE_COLUMNS = ("y_over_d", "u", "nu", "T", "S", "p", "Q", "L_over_d", "V")
@@ -201,19 +202,13 @@ class Solution:
         (order 4, independent of the collocation scheme), by default enough for 1,000
         steps over the depth (at least 8 per interval), so that on a coarse high-degree
         mesh the check measures the collocation solution and not RK4's own error.  The
-        steps run in one call of a compiled CasADi function (:meth:`InclineSolver.rk4_function`).
+        steps run in one call of a compiled CasADi function (:meth:`InclineSolver.rk4_function`;
+        the check itself is the generic core's, :func:`kinetic_bvp.bvp.verify.reintegration_mismatch`).
         """
-        mesh = self.fun.mesh
         if substeps is None:
             substeps = max(8, int(math.ceil(1000 / self.fun.N)))
-        K1 = self.fun.K + 1
-        X0 = self.fun.Z[:, ::K1]                                 # interval starts
-        X1 = np.hstack([self.fun.Z[:, K1::K1], self.fun.x_end[:, None]])
-        rk4 = self.solver.rk4_function(substeps)
-        with np.errstate(all="ignore"):
-            x = np.array(rk4(X0, np.diff(mesh)[None, :], self.H, self.theta))
-        scale = np.maximum(np.max(np.abs(self.fun.node_values()), axis=1), 1e-2)
-        return float(np.nanmax(np.abs(x - X1) / scale[:, None])) if np.all(np.isfinite(x)) else math.inf
+        return reintegration_mismatch(self.fun, self.solver.rk4_function(substeps), [self.H], self.theta,
+                                      self.solver.workspace.policy.scale_floor)
 
     # ------------------------------------------------------------------
     def summary(self, case: dict | None = None) -> dict:

@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 import time
 
-import casadi as ca
 import numpy as np
 
 from . import starts as gs
@@ -41,6 +40,7 @@ from ...bvp.driver import refine, refit
 from ...bvp.error import DefectControl, relative_defect
 from ...bvp.mesh import MeshFunction, graded_mesh, halved, mesh_nodes
 from ...bvp.newton import SolvePolicy, Workspace, wall_budget
+from ...bvp.verify import rk4_step_function
 from .numerics import Numerics  # noqa: F401  (re-exported: solver.Numerics)
 from .solution import Solution
 from ...status import Status
@@ -138,21 +138,7 @@ class InclineSolver:
         """CasADi function (x0: nx x N, h: 1 x N, H, theta) -> x after ``substeps`` classical RK4
         steps of length h/substeps on each interval (cached per number of substeps)."""
         if substeps not in self._rk4:
-            rhs = self.bvp.rhs
-            x0 = ca.SX.sym("x0", self.bvp.n_x)
-            h = ca.SX.sym("h")
-            H = ca.SX.sym("H")
-            th = ca.SX.sym("theta", self.bvp.n_theta)
-            dt = h / substeps
-            x = x0
-            for _ in range(substeps):
-                k1 = rhs(x, H, th)
-                k2 = rhs(x + 0.5 * dt * k1, H, th)
-                k3 = rhs(x + 0.5 * dt * k2, H, th)
-                k4 = rhs(x + dt * k3, H, th)
-                x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            step = ca.Function("rk4_interval", [x0, h, H, th], [x])
-            self._rk4[substeps] = step
+            self._rk4[substeps] = rk4_step_function(self.bvp, substeps)
         return self._rk4[substeps]
 
     def solve_on_mesh(self, theta, mesh, start: MeshFunction, H0: float, method: str = "auto"):
@@ -462,11 +448,11 @@ class InclineSolver:
         return sol
 
     def _beyond_dense_core(self, theta) -> dict | None:
-        """The a-priori expectation (:func:`kinetic_bvp.studies.envelope.expectation`) if it rules out a
+        """The a-priori expectation (:func:`kinetic_bvp.scenes.incline.diagnosis.expectation`) if it rules out a
         dense core at this case (eq. 26 with S/p = tan theta gives nu below the switch), else None."""
-        from ...studies import envelope
+        from . import diagnosis
         try:
-            ex = envelope.expectation(theta, self.options)
+            ex = diagnosis.expectation(theta, self.options)
         except Exception:  # noqa: BLE001 - an expectation that cannot be formed rules nothing out
             return None
         return None if ex["dense_core_possible"] else ex
