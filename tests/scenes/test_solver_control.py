@@ -289,6 +289,31 @@ def test_newton_residual_limit_is_the_round_off_floor_when_larger(sv):
     assert run_newton(sv, [1.05 * floor(h)], h_min=h)[0][2:4] == (False, "residual too large")
 
 
+class RowScaledCol(FakeCol):
+    """A fake collocation whose Jacobian has 1e12 entries in its first row (a 1/eps coefficient)."""
+
+    def jacobian_function(self):
+        import casadi as ca
+        J = np.zeros((self.n_g, 3))
+        J[0, :] = 1e12
+        return lambda w, P: ca.DM(J)
+
+
+def test_newton_accepts_a_residual_at_the_row_wise_rounding_floor(sv):
+    # docs/numerics.md: where max |g| <= max(10 tol, the h-floor) fails, each row is held to
+    # 10 eps (|J| |w|)_i.  Row 0: |J||w| = 1e12 (0.2 + 0.5 + 0.9), floor 3.6e-3 > 1e-6: accepted;
+    # row 1 (J = 0) must still meet 10 tol (mutants: the floor without |w|, or without 10 eps)
+    floor0 = 10 * np.finfo(float).eps * 1e12 * INSIDE.sum()
+    col = RowScaledCol([0.9 * floor0, 0.0], 0.1, FakeRoot(INSIDE, {"success": False, "return_status": "x",
+                                                                     "iter_count": 5}))
+    w, g, ok, status, _ = sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB)
+    assert ok and status == "success"
+    col = RowScaledCol([1.1 * floor0, 0.0], 0.1, FakeRoot(INSIDE, {"success": True, "iter_count": 5}))
+    assert not sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB)[2]
+    col = RowScaledCol([0.0, 1e-8], 0.1, FakeRoot(INSIDE, {"success": True, "iter_count": 5}))
+    assert not sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB)[2]     # row 1: 1e-8 > 1e-9
+
+
 def test_newton_result_inside_the_bounds_up_to_1e12(sv):
     # at the bounds widened by exactly 1e-12: inside; 1.05e-12 beyond: outside
     edge = np.array([LB[0] - 1e-12, 0.5, UB[2] + 1e-12])
