@@ -104,6 +104,7 @@ TESTS = {
     "bvp/continuation.py": ["test_stiff_parts", "test_solver_control", "test_solver_paths"],
     "bvp/problems.py": ["test_stiff", "test_stiff_parts", "test_bvp_solve"],
     "bvp/result.py": ["test_bvp_solve", "test_stiff_parts"],
+    "bvp/piecewise.py": ["test_piecewise"],
     "bvp/verify.py": ["test_incline", "test_guards", "test_ivp_independent"],
     "bvp/problem.py": ["test_collocation_layout", "test_collocation", "test_stiff_parts"],
     "status.py": ["test_status", "test_outcomes"],

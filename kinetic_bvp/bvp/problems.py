@@ -241,3 +241,47 @@ BURGERS_SHOCK = StiffProblem(
     bc=lambda eps: (_tanh(1.0 / (2.0 * eps)), -_tanh(1.0 / (2.0 * eps))),
     exact_fn=_burgers_exact,
     layer="at x = 0, width eps: y = -tanh(x/(2 eps))", uses_x=False)
+
+
+# ---------------------------------------------------------------------------
+# A piecewise-smooth problem with an exact solution (kinetic_bvp.bvp.piecewise)
+# ---------------------------------------------------------------------------
+class SwitchedOscillator:
+    """y'' = y where y < 1, y'' = -y where y > 1, y(0) = 0, y(1) = ``yb``: A sinh x up to the switch
+    at xi (A sinh xi = 1), then cos(x - xi) + A cosh(xi) sin(x - xi); A and xi from the two
+    conditions (Newton to 1e-15).  Smooth on each side, y'' jumps at xi.  As
+    :func:`~kinetic_bvp.bvp.piecewise.solve_piecewise_bvp` takes it: :attr:`funs`, :meth:`switch`,
+    :meth:`bc`, and a start :meth:`guess`."""
+
+    def __init__(self, yb: float = 1.3):
+        self.yb = yb
+        A, xi = 1.5, 0.6
+        for _ in range(50):
+            F = np.array([A * math.sinh(xi) - 1.0, math.cos(1 - xi) + A * math.cosh(xi) * math.sin(1 - xi) - yb])
+            J = np.array([[math.sinh(xi), A * math.cosh(xi)],
+                          [math.cosh(xi) * math.sin(1 - xi),
+                           math.sin(1 - xi) + A * math.sinh(xi) * math.sin(1 - xi)
+                           - A * math.cosh(xi) * math.cos(1 - xi)]])
+            A, xi = np.array([A, xi]) - np.linalg.solve(J, F)
+        self.A, self.xi = float(A), float(xi)
+        self.funs = (lambda x, y: [y[1], y[0]], lambda x, y: [y[1], -y[0]])
+
+    @staticmethod
+    def switch(y, p=None):
+        return y[0] - 1.0
+
+    def bc(self, ya, yb):
+        return [ya[0], yb[0] - self.yb]
+
+    def exact(self, x):
+        x = np.asarray(x, float)
+        A, xi = self.A, self.xi
+        y1 = np.where(x < xi, A * np.sinh(x), np.cos(x - xi) + A * np.cosh(xi) * np.sin(x - xi))
+        y2 = np.where(x < xi, A * np.cosh(x), -np.sin(x - xi) + A * np.cosh(xi) * np.cos(x - xi))
+        return np.vstack([y1, y2])
+
+    def guess(self, slope=None, n: int = 11):
+        """The straight line y = slope x (default: through the boundary values) on n points."""
+        slope = self.yb if slope is None else slope
+        x = np.linspace(0, 1, n)
+        return x, np.vstack([slope * x, slope * np.ones_like(x)])
