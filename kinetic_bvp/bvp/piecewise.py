@@ -87,24 +87,29 @@ def _stacked(funs, switch, bc, jump, branches, a, b, n, n_p):
         xi = [P[n_p + k] for k in range(m - 1)]
         return [a] + xi + [b]
 
-    def fun(s, Y, P):
+    def fun(s, Y, P, *TH):
         p = P[:n_p] if n_p else None
+        args = ([p] if n_p else []) + list(TH)
         e = ends(P)
         rows = []
         for j, bj in enumerate(branches):
             L = e[j + 1] - e[j]
             xj = e[j] + L * s
-            f = funs[bj](xj, Y[j * n:(j + 1) * n], p) if n_p else funs[bj](xj, Y[j * n:(j + 1) * n])
+            f = funs[bj](xj, Y[j * n:(j + 1) * n], *args)
             rows.extend(L * f[q] for q in range(n))
         return np.array(rows, dtype=object)
 
-    def bcs(Ya, Yb, P):
+    def bcs(Ya, Yb, P, *TH):
         p = P[:n_p] if n_p else None
-        out = list(bc(Ya[:n], Yb[(m - 1) * n:], p) if n_p else bc(Ya[:n], Yb[(m - 1) * n:]))
+        args = ([p] if n_p else []) + list(TH)
+        out = list(bc(Ya[:n], Yb[(m - 1) * n:], *args))
         for j in range(m - 1):
             yl, yr = Yb[j * n:(j + 1) * n], Ya[(j + 1) * n:(j + 2) * n]
-            out.extend(jump(yl, yr, p))
-            out.append(switch(yl, p))
+            jf = jump[(branches[j], branches[j + 1])] if isinstance(jump, dict) else jump
+            conds = list(jf(yl, yr, p, *TH))
+            out.extend(conds)
+            if len(conds) == n:                # else the problem gave the switch condition itself
+                out.append(switch(yl, p))
         return np.array(out, dtype=object)
     return fun, bcs
 
@@ -150,10 +155,14 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
     bc : callable
         ``bc(ya, yb, p)`` (or ``bc(ya, yb)``): the n + n_p conditions of the problem.
     x, y, p : the starting mesh on [a, b], the profile there (n x len(x)) and the unknown parameters.
-    jump : callable, optional
-        ``jump(y_left, y_right, p)`` -> n matching conditions at an interface (default continuity,
-        y_right - y_left).
-    tol, max_nodes, kw : passed to :func:`~kinetic_bvp.bvp.solve_bvp` for every stacked solve.
+    jump : callable or dict, optional
+        ``jump(y_left, y_right, p[, theta])`` -> n matching conditions at an interface (default
+        continuity, y_right - y_left), to which switch(y_left) = 0 is added; or n + 1 conditions
+        that include the problem's own switch condition (for a switched variable that jumps, the
+        side that sits on the switch is the problem's choice).  A dict maps (left branch, right
+        branch) to such a callable.
+    tol, max_nodes, kw : passed to :func:`~kinetic_bvp.bvp.solve_bvp` for every stacked solve; with
+        ``theta`` in kw the branches and bc take it as their last argument (``f(x, y, p, theta)``).
     max_passes : solves with an updated topology before giving up (status of the last solve, and
         a message naming the change still asked for).
     min_segment : a segment shorter than this fraction of [a, b] is removed.
@@ -168,7 +177,7 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
     n = y.shape[0]
     p0 = None if p is None else np.atleast_1d(np.asarray(p, float))
     n_p = 0 if p0 is None else p0.size
-    jump = jump or (lambda yl, yr, p_: [yr[q] - yl[q] for q in range(n)])
+    jump = jump or (lambda yl, yr, *rest: [yr[q] - yl[q] for q in range(n)])
     branches, interfaces = topology(switch, x, y, p0, n_p)
     passes, res = [], None
     xg, yg = x, y
@@ -177,9 +186,18 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
         s, Y = _stack_guess(xg, yg, interfaces, a, b, n_guess or max(len(x), 11))
         P0 = np.concatenate([p0 if p0 is not None else np.zeros(0), interfaces])
         fun, bcs = _stacked(funs, switch, bc, jump, branches, a, b, n, n_p)
-        if not P0.size:                 # one segment and no p: solve_bvp calls fun(x, y), bc(ya, yb)
+        if not P0.size:                 # one segment and no p: solve_bvp calls fun(x, y[, theta])
             none = np.zeros(0, dtype=object)
-            fun, bcs = (lambda f_: lambda s_, Y_: f_(s_, Y_, none))(fun), (lambda g_: lambda a_, b_: g_(a_, b_, none))(bcs)
+            fun, bcs = ((lambda f_: lambda s_, Y_, *t_: f_(s_, Y_, none, *t_))(fun),
+                        (lambda g_: lambda a_, b_, *t_: g_(a_, b_, none, *t_))(bcs))
+            if "theta" not in kw:
+                fun, bcs = ((lambda f_: lambda s_, Y_: f_(s_, Y_))(fun), (lambda g_: lambda a_, b_: g_(a_, b_))(bcs))
+        elif "theta" not in kw:
+            fun, bcs = ((lambda f_: lambda s_, Y_, P_: f_(s_, Y_, P_))(fun),
+                        (lambda g_: lambda a_, b_, P_: g_(a_, b_, P_))(bcs))
+        else:
+            fun, bcs = ((lambda f_: lambda s_, Y_, P_, T_: f_(s_, Y_, P_, T_))(fun),
+                        (lambda g_: lambda a_, b_, P_, T_: g_(a_, b_, P_, T_))(bcs))
         res = solve_bvp(fun, bcs, s, Y, p=P0 if P0.size else None, tol=tol, max_nodes=max_nodes, **kw)
         e = np.concatenate([[a], res.p[n_p:] if res.p is not None else np.zeros(0), [b]])
         # the solution on a fine sample of every segment, in physical x: is the topology right?

@@ -1,0 +1,84 @@
+"""The incline with the branch switch at nu = nu_switch as an exact interface (issue 14; not yet
+the default, and not yet wired into InclineSolver).
+
+:func:`exact_interface_solution` gives the generic core's piecewise solver
+(:func:`kinetic_bvp.bvp.piecewise.solve_piecewise_bvp`) the incline's two branches -- the model
+with the switch moved out of reach, dense everywhere or collisional everywhere -- and the switch
+nu - nu_switch; the base and top conditions use the model with a sharp switch (their states lie
+on one side of it).  Two readings of the interface:
+
+* ``piecewise``: all six solver states continuous, so p jumps with p/T (the paper's piecewise ODE);
+* ``consistent``: S, u, Q, T and V continuous and p/T too, so nu jumps; the dense side sits at
+  nu_switch.
+
+The start is a converged (smoothed) solution of the same case; its sign changes of nu - nu_switch
+give the first topology.  ``scripts/incline_exact_switch.py`` compares the result with the
+smoothed models at decreasing widths (docs/model.md).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+
+from ...bvp.piecewise import solve_piecewise_bvp
+from ...physics import model as mdl
+from ...physics.model import ModelOptions
+from .problem import make_bvp
+
+
+def scipy_form(bvp):
+    """``f(x, y, p, theta)`` of a collocation BVP for :func:`~kinetic_bvp.bvp.solve_bvp` (CasADi scalars)."""
+    def f(x, y, p, theta):
+        X = ca.vertcat(*[y[q, 0] for q in range(bvp.n_x)])
+        out = bvp.rhs(X, ca.vertcat(*p), ca.vertcat(*theta))
+        return [out[q] for q in range(bvp.n_x)]
+    return f
+
+
+def exact_interface_solution(sol, reading: str = "piecewise", tol: float = 1e-8):
+    """The exact-interface solution from the smoothed ``sol``.  ``reading``: "piecewise" (all six
+    states continuous) or "consistent" (S, u, Q, T, V continuous, p/T too, so nu jumps: the dense
+    side sits at nu_switch)."""
+    opts = ModelOptions()
+    dense = make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=-1.0))
+    dilute = make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=2.0))
+    sharp = make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise"))
+    nus, nsw = opts.nu_singular, opts.nu_switch
+
+    def switch(y, p=None):
+        return nus * (1.0 - np.exp(-y[2])) - nsw
+
+    def bc(ya, yb, p, theta):
+        P, TH = ca.vertcat(*p), ca.vertcat(*theta)
+        a = sharp.bca(ca.vertcat(*ya), P, TH)
+        b = sharp.bcb(ca.vertcat(*yb), P, TH)
+        return [a[i] for i in range(a.numel())] + [b[i] for i in range(b.numel())]
+    jump = None
+    if reading == "consistent":
+        e = float(sol.theta[2])
+        o_dense, o_dil = (replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=v) for v in (-1.0, 2.0))
+
+        def phi(chi, o):
+            nu = nus * (1.0 - np.exp(-chi))
+            return mdl.material_functions(nu, 1.0 + 0.0 * nu, 0.0 * nu, e, 0.5, o).phi
+
+        def dense_left(yl, yr, p, theta):        # dense below, collisional above
+            cont = [yr[q] - yl[q] for q in (0, 1, 3, 4, 5)]
+            return cont + [phi(yr[2], o_dil) - phi(yl[2], o_dense), switch(yl)]
+
+        def dense_right(yl, yr, p, theta):       # collisional below, dense above
+            cont = [yr[q] - yl[q] for q in (0, 1, 3, 4, 5)]
+            return cont + [phi(yr[2], o_dense) - phi(yl[2], o_dil), switch(yr)]
+        jump = {(1, 0): dense_left, (0, 1): dense_right}
+    x = sol.fun.nodes()
+    y = sol.fun.node_values()
+    return solve_piecewise_bvp((scipy_form(dilute), scipy_form(dense)), switch, bc, x, y, p=[sol.H],
+                               theta=np.asarray(sol.theta, float), tol=tol, max_nodes=20000, jump=jump)
+
+
+def depth_average_velocity(r) -> float:
+    """U = int_0^1 u dt of an exact-interface result (trapezoids on 40,000 intervals: 1e-10 here)."""
+    t = np.linspace(0, 1, 40001)
+    return float(np.trapezoid(r.sol(t)[1], t))
