@@ -105,6 +105,7 @@ TESTS = {
     "bvp/problems.py": ["test_stiff", "test_stiff_parts", "test_bvp_solve"],
     "bvp/result.py": ["test_bvp_solve", "test_stiff_parts"],
     "bvp/piecewise.py": ["test_piecewise"],
+    "scenes/incline/exact.py": ["test_exact_switch"],
     "bvp/verify.py": ["test_incline", "test_guards", "test_ivp_independent"],
     "bvp/problem.py": ["test_collocation_layout", "test_collocation", "test_stiff_parts"],
     "status.py": ["test_status", "test_outcomes"],
