@@ -16,7 +16,8 @@ import math
 import time
 
 from kinetic_bvp import solve_case
-from kinetic_bvp.scenes.incline.exact import depth_average_velocity, exact_interface_solution
+from kinetic_bvp.scenes.incline.exact import (depth_average_velocity, exact_interface_solution, halving_change,
+                                              interface_report)
 
 
 def main(argv=None):
@@ -47,6 +48,12 @@ def main(argv=None):
             print(f"| | **exact interface, {reading}** (status {r.status}) | {H:.8f} | {depth_average_velocity(r):.8f} | "
                   f"{', '.join(f'{v:.6f}' for v in r.interfaces)} | {r.branches} | {len(r.stacked.x)} | "
                   f"{time.perf_counter() - t0:.2f} |")
+            if r.success:
+                dH, dU = halving_change(r)
+                jumps = "; ".join(f"nu {i['nu_left']:.4f} -> {i['nu_right']:.4f}, p {i['p_left']:.6g} -> {i['p_right']:.6g}"
+                                  for i in interface_report(r, base.theta))
+                print(f"| | (every interval halved: H changes {dH:.1e}, U {dU:.1e}; at the interfaces: {jumps or 'none'}) "
+                      "| | | | | | |")
 
 
 if __name__ == "__main__":

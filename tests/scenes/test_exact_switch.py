@@ -44,3 +44,21 @@ def test_the_default_blend_is_near_the_exact_consistent_interface(start):
     assert abs(start.H - H) / H < 1e-4 and abs(start.U - U) / U < 1e-4
     p = exact_interface_solution(start, "piecewise")
     assert abs(float(p.p[0]) - H) / H > 5e-4
+
+
+@pytest.mark.slow
+def test_interfaces_report_the_pressure_jump_and_meshes_are_resolved(start):
+    from kinetic_bvp.scenes.incline.exact import halving_change, interface_report
+    for reading in ("piecewise", "consistent"):
+        r = exact_interface_solution(start, reading)
+        (itf,) = interface_report(r, start.theta)
+        assert itf["nu_left"] == pytest.approx(0.49, abs=1e-10)          # the dense side sits at 0.49
+        if reading == "piecewise":
+            # nu continuous, p jumps with p/T: at e = 0.6 (p/T) is 9.92 collisional, 8.98 dense
+            assert itf["nu_right"] == pytest.approx(0.49, abs=1e-10)
+            assert 0.10 < itf["p_jump"] / itf["p_left"] < 0.11
+        else:
+            # p continuous, nu jumps down to where the collisional p/T equals the dense one at 0.49
+            assert abs(itf["p_jump"]) < 1e-10 * itf["p_left"] and itf["nu_right"] < 0.485
+        dH, dU = halving_change(r)
+        assert 0 < dH < 1e-8 and 0 < dU < 1e-8, (reading, dH, dU)       # issue 14, item 5 (a re-solve, not 0)

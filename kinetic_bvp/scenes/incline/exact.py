@@ -82,3 +82,47 @@ def depth_average_velocity(r) -> float:
     """U = int_0^1 u dt of an exact-interface result (trapezoids on 40,000 intervals: 1e-10 here)."""
     t = np.linspace(0, 1, 40001)
     return float(np.trapezoid(r.sol(t)[1], t))
+
+
+def interface_report(r, theta, opts: ModelOptions | None = None) -> list:
+    """Per interface of an exact-interface result: its position y/H, and the volume fraction and the
+    pressure p = (p/T)(nu) T on either side.  In the piecewise reading p jumps by
+    (p/T)_dense(0.49) - (p/T)_dilute(0.49) times T, which the y-momentum balance cannot see; in the
+    consistent reading it is continuous.  Each entry: dict(t, nu_left, nu_right, p_left, p_right, p_jump)."""
+    opts = opts or ModelOptions()
+    nus = opts.nu_singular
+    e, c = float(theta[mdl.P.restitution]), float(theta[mdl.P.chain_constant])
+    forced = {1: replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=-1.0),
+              0: replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=2.0)}
+    out = []
+    for k, t in enumerate(r.interfaces):
+        sides = []
+        for dt, b in ((-1e-13, r.branches[k]), (1e-13, r.branches[k + 1])):
+            y = r.sol([t + dt])[:, 0]
+            nu, T = nus * (1.0 - np.exp(-y[2])), np.exp(y[4])
+            phi = float(mdl.material_functions(np.array([nu]), np.array([T]), np.array([y[0]]), e, c, forced[b]).phi[0])
+            sides.append((float(nu), phi * float(T)))
+        (nl, pl), (nr, pr) = sides
+        out.append({"t": float(t), "nu_left": nl, "nu_right": nr, "p_left": pl, "p_right": pr, "p_jump": pr - pl})
+    return out
+
+
+def halving_change(r) -> tuple:
+    """(relative change of H, of U) when the stacked problem is solved again on its final mesh with
+    every interval halved: the discretisation error of H and U, to first order."""
+    from ...bvp.mesh import halved
+    gen = r.stacked.generic
+    f, p, info = gen.workspace.solve_on_mesh(gen.theta, halved(gen.fun.mesh), gen.fun, gen.p)
+    if not info["success"]:
+        return float("inf"), float("inf")
+    H0, H1 = float(r.p[0]), float(p[0])
+    m = len(r.branches)
+    n = 6
+    t = np.linspace(0.0, 1.0, 40001)
+    e = np.concatenate([[0.0], np.asarray(p[1:m], float), [1.0]])
+    u = np.concatenate([f((t[(t >= e[j]) & (t <= e[j + 1])] - e[j]) / (e[j + 1] - e[j]))[j * n + 1]
+                        for j in range(m)])
+    tt = np.concatenate([t[(t >= e[j]) & (t <= e[j + 1])] for j in range(m)])
+    U1 = float(np.trapezoid(u, tt))
+    U0 = depth_average_velocity(r)
+    return abs(H1 - H0) / abs(H0), abs(U1 - U0) / abs(U0)
