@@ -199,6 +199,7 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
             fun, bcs = ((lambda f_: lambda s_, Y_, P_, T_: f_(s_, Y_, P_, T_))(fun),
                         (lambda g_: lambda a_, b_, P_, T_: g_(a_, b_, P_, T_))(bcs))
         res = solve_bvp(fun, bcs, s, Y, p=P0 if P0.size else None, tol=tol, max_nodes=max_nodes, **kw)
+        solved = list(branches)                    # the topology res belongs to
         e = np.concatenate([[a], res.p[n_p:] if res.p is not None else np.zeros(0), [b]])
         # the solution on a fine sample of every segment, in physical x: is the topology right?
         ss = np.linspace(0.0, 1.0, 201)
@@ -214,6 +215,8 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
             break
         keep = np.concatenate([[True], np.diff(xs) > 0])        # segment ends repeat: drop them
         branches, interfaces, xg, yg = new_b, new_i, xs[keep], ys[:, keep]
+    changing = not same and res.success           # max_passes spent with the topology still moving
+    branches = solved
     e = np.concatenate([[a], res.p[n_p:] if res.p is not None else np.zeros(0), [b]])
     m = len(branches)
     nodes = res.x
@@ -231,8 +234,9 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
         return out
     message = res.message
     status = res.status
-    if res.success and passes and (passes[-1][0] != branches or len(passes) == max_passes and not same):
-        status, message = 2, f"the segment topology still changed after {max_passes} solves: " + message
+    if changing:
+        status, message = 2, (f"the segment topology still changed after {max_passes} solves (the last asked "
+                              f"for branches {new_b}): " + message)
     return PiecewiseResult(status=status, message=message, success=status == 0, interfaces=e[1:-1],
                            branches=list(branches), p=None if not n_p else np.asarray(res.p[:n_p]),
                            x=X, y=Yn, error_estimate=res.error_estimate, sol=sol, passes=passes, stacked=res)

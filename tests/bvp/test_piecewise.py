@@ -125,3 +125,11 @@ def test_the_topology_can_come_from_a_smoothed_companion():
     r = solve_piecewise_bvp(FUNS, SWITCH, BC, x, y, tol=1e-8, companion_width=1e-2)
     assert r.success and [b for b, _ in r.passes] == [[0, 1]]
     assert abs(r.passes[0][1][0] - XI) < 5e-2 and abs(r.interfaces[0] - XI) < 1e-10
+
+
+def test_a_topology_still_changing_when_the_passes_are_spent_is_a_failure():
+    # one pass only, from a start without the crossing: the solve is on the wrong topology, said so
+    x, y = _guess(slope=0.5)
+    r = solve_piecewise_bvp(FUNS, SWITCH, BC, x, y, tol=1e-8, max_passes=1)
+    assert not r.success and r.status == 2 and "topology still changed after 1 solves" in r.message
+    assert r.branches == [0] and r.interfaces.size == 0 and "[0, 1]" in r.message
