@@ -17,17 +17,6 @@ from kinetic_bvp.bvp.piecewise import solve_piecewise_bvp
 from kinetic_bvp.bvp.problems import SwitchedOscillator
 
 
-def node_error(res, P, N):
-    """Solve the stacked problem on a uniform mesh of N intervals: (largest error at the mesh nodes in
-    physical x, the interface)."""
-    gen = res.stacked.generic
-    f, p, info = gen.workspace.solve_on_mesh(gen.theta, np.linspace(0, 1, N + 1), gen.fun, gen.p)
-    xi = float(p[-1])
-    s = np.linspace(0, 1, N + 1)
-    Y = f(s)[:4]
-    return max(np.abs(Y[:2] - P.exact(xi * s)).max(), np.abs(Y[2:4] - P.exact(xi + (1 - xi) * s)).max()), xi
-
-
 def main():
     T = SwitchedOscillator(1.3)
     x, y = T.guess()
@@ -40,7 +29,7 @@ def main():
     print("| N | max error at the nodes | order | interface error |\n|---|---|---|---|")
     prev = None
     for N in (2, 4, 8, 16):
-        e, xi = node_error(r, T, N)
+        e, xi = T.uniform_mesh_error(r, N)
         o = "" if prev is None else f"{math.log2(prev / e):.2f}"
         print(f"| {N} | {e:.2e} | {o} | {abs(xi - T.xi):.1e} |")
         prev = e

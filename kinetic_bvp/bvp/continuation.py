@@ -13,7 +13,6 @@ Pseudo-arclength continuation through folds (issue 15) extends this module.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable

@@ -27,7 +27,6 @@ splits it, a segment whose length collapses is removed, and the problem is solve
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,6 +113,37 @@ def _stacked(funs, switch, bc, jump, branches, a, b, n, n_p):
     return fun, bcs
 
 
+def _as_called(g, with_p: bool, with_theta: bool):
+    """``g(u, v, P, *theta)`` with the fixed arity solve_bvp calls it with (it checks the count):
+    (u, v), (u, v, p), (u, v, theta) or (u, v, p, theta); an absent P is an empty array."""
+    none = np.zeros(0, dtype=object)
+    if with_p and with_theta:
+        return lambda u, v, P, T: g(u, v, P, T)
+    if with_p:
+        return lambda u, v, P: g(u, v, P)
+    if with_theta:
+        return lambda u, v, T: g(u, v, none, T)
+    return lambda u, v: g(u, v, none)
+
+
+def piecewise_callable(seg_sol, ends, n: int):
+    """x -> the solution (n x len(x)) on [ends[0], ends[-1]] from the stacked one, ``seg_sol(s)``
+    ((n m) x len(s) on s in [0, 1]): each x is mapped into its segment."""
+    ends = np.asarray(ends, float)
+    m = len(ends) - 1
+
+    def sol(xq):
+        xq = np.atleast_1d(np.asarray(xq, float))
+        j = np.clip(np.searchsorted(ends, xq, side="right") - 1, 0, m - 1)
+        out = np.empty((n, xq.size))
+        for k in range(m):
+            sel = j == k
+            if np.any(sel):
+                out[:, sel] = seg_sol((xq[sel] - ends[k]) / (ends[k + 1] - ends[k]))[k * n:(k + 1) * n]
+        return out
+    return sol
+
+
 def _stack_guess(x, y, interfaces, a, b, n_s):
     """The starting profile of every segment on the shared s grid."""
     e = np.concatenate([[a], interfaces, [b]])
@@ -185,19 +215,8 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
         passes.append((list(branches), interfaces.copy()))
         s, Y = _stack_guess(xg, yg, interfaces, a, b, n_guess or max(len(x), 11))
         P0 = np.concatenate([p0 if p0 is not None else np.zeros(0), interfaces])
-        fun, bcs = _stacked(funs, switch, bc, jump, branches, a, b, n, n_p)
-        if not P0.size:                 # one segment and no p: solve_bvp calls fun(x, y[, theta])
-            none = np.zeros(0, dtype=object)
-            fun, bcs = ((lambda f_: lambda s_, Y_, *t_: f_(s_, Y_, none, *t_))(fun),
-                        (lambda g_: lambda a_, b_, *t_: g_(a_, b_, none, *t_))(bcs))
-            if "theta" not in kw:
-                fun, bcs = ((lambda f_: lambda s_, Y_: f_(s_, Y_))(fun), (lambda g_: lambda a_, b_: g_(a_, b_))(bcs))
-        elif "theta" not in kw:
-            fun, bcs = ((lambda f_: lambda s_, Y_, P_: f_(s_, Y_, P_))(fun),
-                        (lambda g_: lambda a_, b_, P_: g_(a_, b_, P_))(bcs))
-        else:
-            fun, bcs = ((lambda f_: lambda s_, Y_, P_, T_: f_(s_, Y_, P_, T_))(fun),
-                        (lambda g_: lambda a_, b_, P_, T_: g_(a_, b_, P_, T_))(bcs))
+        fun, bcs = (_as_called(g, bool(P0.size), "theta" in kw)
+                    for g in _stacked(funs, switch, bc, jump, branches, a, b, n, n_p))
         res = solve_bvp(fun, bcs, s, Y, p=P0 if P0.size else None, tol=tol, max_nodes=max_nodes, **kw)
         solved = list(branches)                    # the topology res belongs to
         e = np.concatenate([[a], res.p[n_p:] if res.p is not None else np.zeros(0), [b]])
@@ -222,16 +241,7 @@ def solve_piecewise_bvp(funs, switch, bc, x, y, p=None, *, jump=None, tol=1e-6, 
     nodes = res.x
     X = np.concatenate([e[j] + (e[j + 1] - e[j]) * nodes for j in range(m)])
     Yn = np.hstack([res.y[j * n:(j + 1) * n] for j in range(m)])
-
-    def sol(xq):
-        xq = np.atleast_1d(np.asarray(xq, float))
-        j = np.clip(np.searchsorted(e, xq, side="right") - 1, 0, m - 1)
-        out = np.empty((n, xq.size))
-        for k in range(m):
-            sel = j == k
-            if np.any(sel):
-                out[:, sel] = res.sol((xq[sel] - e[k]) / (e[k + 1] - e[k]))[k * n:(k + 1) * n]
-        return out
+    sol = piecewise_callable(res.sol, e, n)
     message = res.message
     status = res.status
     if changing:

@@ -280,6 +280,20 @@ class SwitchedOscillator:
         y2 = np.where(x < xi, A * np.cosh(x), -np.sin(x - xi) + A * np.cosh(xi) * np.cos(x - xi))
         return np.vstack([y1, y2])
 
+    def uniform_mesh_error(self, res, N: int):
+        """(largest error at the mesh nodes, in physical x, and the interface) when the stacked
+        problem of a :func:`~kinetic_bvp.bvp.piecewise.solve_piecewise_bvp` result ``res`` with two
+        segments is solved again on a uniform mesh of N intervals (no adaptation: for observed orders)."""
+        gen = res.stacked.generic
+        f, p, info = gen.workspace.solve_on_mesh(gen.theta, np.linspace(0, 1, N + 1), gen.fun, gen.p)
+        if not info["success"]:
+            raise RuntimeError(f"the stacked problem on {N} uniform intervals was not solved: {info['status']}")
+        xi = float(p[-1])
+        s = np.linspace(0, 1, N + 1)
+        Y = f(s)[:4]
+        err = max(np.abs(Y[:2] - self.exact(xi * s)).max(), np.abs(Y[2:4] - self.exact(xi + (1 - xi) * s)).max())
+        return float(err), xi
+
     def guess(self, slope=None, n: int = 11):
         """The straight line y = slope x (default: through the boundary values) on n points."""
         slope = self.yb if slope is None else slope

@@ -32,14 +32,13 @@ import math
 import os
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import planner
 from ..execution.pool import WorkerLost, WorkerPool, WorkerStartupError, spawn_context
-from ..physics import constitutive as ct
 from ..scenes.incline import starts as gs
 from ..scenes.incline.diagnosis import (CONVERGED_LABELS, FAILURE_LABELS, Diagnosis, classify, expectation,  # noqa: F401
                                         dense_core_max_inclination_deg, fold_estimate,
@@ -47,7 +46,6 @@ from ..scenes.incline.diagnosis import (CONVERGED_LABELS, FAILURE_LABELS, Diagno
 from ..scenes.incline import problem as inc
 from ..io import files as io
 from ..physics import model as mdl
-from ..physics import rheology as rh
 from ..status import Status
 
 MATERIAL_KEYS = ("restitution", "chain_constant", "bumpiness")

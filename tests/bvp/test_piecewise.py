@@ -36,18 +36,7 @@ def test_the_interface_and_the_solution_to_the_tolerance():
 
 
 def _node_error(res, N):
-    """Solve the stacked problem on a uniform mesh of N intervals; the largest error at the mesh
-    nodes (in physical x), and the interface."""
-    gen = res.stacked.generic
-    ws = gen.workspace
-    f, p, info = ws.solve_on_mesh(gen.theta, np.linspace(0, 1, N + 1), gen.fun, gen.p)
-    assert info["success"], info["status"]
-    xi = float(p[-1])
-    s = np.linspace(0, 1, N + 1)
-    Y = f(s)[:4]
-    xl, xr = xi * s, xi + (1 - xi) * s
-    err = max(np.abs(Y[:2] - exact(xl)).max(), np.abs(Y[2:4] - exact(xr)).max())
-    return err, xi
+    return P.uniform_mesh_error(res, N)
 
 
 def test_the_convergence_order_of_a_smooth_problem_is_recovered():

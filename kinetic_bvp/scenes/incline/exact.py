@@ -18,11 +18,12 @@ smoothed models at decreasing widths (docs/model.md).
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from ...bvp.piecewise import solve_piecewise_bvp
+from ...bvp.piecewise import piecewise_callable, solve_piecewise_bvp
 from ...physics import model as mdl
 from ...physics.model import ModelOptions
 from .problem import make_bvp
@@ -37,51 +38,65 @@ def scipy_form(bvp):
     return f
 
 
+@lru_cache(maxsize=8)
+def _branch_models(opts: ModelOptions):
+    """(forced options, BVPs) of one model: the collocational (0) and dense (1) branch everywhere
+    (the switch moved out of reach, sharp) and the sharp model for the base and top conditions.
+    Cached: a study calls this for every case of one model, and each BVP is a symbolic build."""
+    forced = {b: replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=v)
+              for b, v in ((0, 2.0), (1, -1.0))}
+    bvps = {b: make_bvp(o) for b, o in forced.items()}
+    return forced, bvps, make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise"))
+
+
+def _phi(chi, theta, o: ModelOptions):
+    """p/T of the branch of ``o`` at the transformed volume fraction chi (numpy or CasADi)."""
+    nu = o.nu_singular * (1.0 - np.exp(-chi))
+    return mdl.material_functions(nu, 1.0 + 0.0 * nu, 0.0 * nu, float(theta[mdl.P.restitution]),
+                                  float(theta[mdl.P.chain_constant]), o).phi
+
+
 def exact_interface_solution(sol, reading: str = "piecewise", tol: float = 1e-8):
-    """The exact-interface solution from the smoothed ``sol``.  ``reading``: "piecewise" (all six
-    states continuous) or "consistent" (S, u, Q, T, V continuous, p/T too, so nu jumps: the dense
-    side sits at nu_switch)."""
-    opts = ModelOptions()
-    dense = make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=-1.0))
-    dilute = make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=2.0))
-    sharp = make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise"))
+    """The exact-interface solution from the smoothed ``sol`` (its own model options).  ``reading``:
+    "piecewise" (all six states continuous) or "consistent" (S, u, Q, T, V continuous, p/T too, so
+    nu jumps: the dense side sits at nu_switch)."""
+    opts = sol.options
+    forced, bvps, sharp = _branch_models(opts)
     nus, nsw = opts.nu_singular, opts.nu_switch
+    theta = np.asarray(sol.theta, float)
 
     def switch(y, p=None):
         return nus * (1.0 - np.exp(-y[2])) - nsw
 
-    def bc(ya, yb, p, theta):
-        P, TH = ca.vertcat(*p), ca.vertcat(*theta)
+    def bc(ya, yb, p, th):
+        P, TH = ca.vertcat(*p), ca.vertcat(*th)
         a = sharp.bca(ca.vertcat(*ya), P, TH)
         b = sharp.bcb(ca.vertcat(*yb), P, TH)
         return [a[i] for i in range(a.numel())] + [b[i] for i in range(b.numel())]
     jump = None
     if reading == "consistent":
-        e = float(sol.theta[2])
-        o_dense, o_dil = (replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=v) for v in (-1.0, 2.0))
-
-        def phi(chi, o):
-            nu = nus * (1.0 - np.exp(-chi))
-            return mdl.material_functions(nu, 1.0 + 0.0 * nu, 0.0 * nu, e, 0.5, o).phi
-
-        def dense_left(yl, yr, p, theta):        # dense below, collisional above
+        def dense_left(yl, yr, p, th):           # dense below, collisional above
             cont = [yr[q] - yl[q] for q in (0, 1, 3, 4, 5)]
-            return cont + [phi(yr[2], o_dil) - phi(yl[2], o_dense), switch(yl)]
+            return cont + [_phi(yr[2], theta, forced[0]) - _phi(yl[2], theta, forced[1]), switch(yl)]
 
-        def dense_right(yl, yr, p, theta):       # collisional below, dense above
+        def dense_right(yl, yr, p, th):          # collisional below, dense above
             cont = [yr[q] - yl[q] for q in (0, 1, 3, 4, 5)]
-            return cont + [phi(yr[2], o_dense) - phi(yl[2], o_dil), switch(yr)]
+            return cont + [_phi(yr[2], theta, forced[1]) - _phi(yl[2], theta, forced[0]), switch(yr)]
         jump = {(1, 0): dense_left, (0, 1): dense_right}
-    x = sol.fun.nodes()
-    y = sol.fun.node_values()
-    return solve_piecewise_bvp((scipy_form(dilute), scipy_form(dense)), switch, bc, x, y, p=[sol.H],
-                               theta=np.asarray(sol.theta, float), tol=tol, max_nodes=20000, jump=jump)
+    elif reading != "piecewise":
+        raise ValueError(f"reading must be 'piecewise' or 'consistent', not {reading!r}")
+    return solve_piecewise_bvp((scipy_form(bvps[0]), scipy_form(bvps[1])), switch, bc, sol.fun.nodes(),
+                               sol.fun.node_values(), p=[sol.H], theta=theta, tol=tol, max_nodes=20000, jump=jump)
 
 
 def depth_average_velocity(r) -> float:
     """U = int_0^1 u dt of an exact-interface result (trapezoids on 40,000 intervals: 1e-10 here)."""
+    return _U(r.sol)
+
+
+def _U(sol) -> float:
     t = np.linspace(0, 1, 40001)
-    return float(np.trapezoid(r.sol(t)[1], t))
+    return float(np.trapezoid(sol(t)[1], t))
 
 
 def interface_report(r, theta, opts: ModelOptions | None = None) -> list:
@@ -90,18 +105,14 @@ def interface_report(r, theta, opts: ModelOptions | None = None) -> list:
     (p/T)_dense(0.49) - (p/T)_dilute(0.49) times T, which the y-momentum balance cannot see; in the
     consistent reading it is continuous.  Each entry: dict(t, nu_left, nu_right, p_left, p_right, p_jump)."""
     opts = opts or ModelOptions()
-    nus = opts.nu_singular
-    e, c = float(theta[mdl.P.restitution]), float(theta[mdl.P.chain_constant])
-    forced = {1: replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=-1.0),
-              0: replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=2.0)}
+    forced, _, _ = _branch_models(opts)
     out = []
     for k, t in enumerate(r.interfaces):
         sides = []
         for dt, b in ((-1e-13, r.branches[k]), (1e-13, r.branches[k + 1])):
             y = r.sol([t + dt])[:, 0]
-            nu, T = nus * (1.0 - np.exp(-y[2])), np.exp(y[4])
-            phi = float(mdl.material_functions(np.array([nu]), np.array([T]), np.array([y[0]]), e, c, forced[b]).phi[0])
-            sides.append((float(nu), phi * float(T)))
+            nu, T = opts.nu_singular * (1.0 - np.exp(-y[2])), np.exp(y[4])
+            sides.append((float(nu), float(_phi(np.array([y[2]]), theta, forced[b])[0]) * float(T)))
         (nl, pl), (nr, pr) = sides
         out.append({"t": float(t), "nu_left": nl, "nu_right": nr, "p_left": pl, "p_right": pr, "p_jump": pr - pl})
     return out
@@ -117,12 +128,6 @@ def halving_change(r) -> tuple:
         return float("inf"), float("inf")
     H0, H1 = float(r.p[0]), float(p[0])
     m = len(r.branches)
-    n = 6
-    t = np.linspace(0.0, 1.0, 40001)
-    e = np.concatenate([[0.0], np.asarray(p[1:m], float), [1.0]])
-    u = np.concatenate([f((t[(t >= e[j]) & (t <= e[j + 1])] - e[j]) / (e[j + 1] - e[j]))[j * n + 1]
-                        for j in range(m)])
-    tt = np.concatenate([t[(t >= e[j]) & (t <= e[j + 1])] for j in range(m)])
-    U1 = float(np.trapezoid(u, tt))
+    U1 = _U(piecewise_callable(f, np.concatenate([[0.0], np.asarray(p[1:m], float), [1.0]]), 6))
     U0 = depth_average_velocity(r)
     return abs(H1 - H0) / abs(H0), abs(U1 - U0) / abs(U0)
