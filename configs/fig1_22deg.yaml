@@ -11,10 +11,10 @@ bumpiness: pi/3          # psi, radians
 top_pressure: 0.037      # eq. (39): p = 0.037 rho_s g d at the top
 top_flux_coefficient: 1.0  # eq. (41)
 model:
-  branch_width: 0.01     # tanh blend of the two branches around nu = 0.49 (docs/model.md)
-  branch_blend: consistent
+  branch_width: 0        # the switch at nu = 0.49 as exact interfaces (docs/model.md)
+  branch_blend: consistent  # its reading: p continuous, nu jumps (docs/model.md)
   chain_rule: max
-  chain_width: 0.02
+  chain_width: 0         # the chain-length switch of (33) as an exact interface too
   eta_dense: leading
   base_dense: leading
 numerics:                # chosen by the work-precision study (docs/benchmarks.md)

@@ -11,6 +11,9 @@ base:                    # keys of an incline case file shared by every point (m
   bumpiness: pi/3
   top_pressure: 0.037
   top_flux_coefficient: 1.0
+  model:                 # the fit's joint NLP is built on one mesh: the switches smoothed (docs/fit.md)
+    branch_width: 0.01
+    chain_width: 0.02
 free:                    # the fitted parameters, with bounds (initial value: the base value)
   chain_constant: {bounds: [0.05, 2.0]}
   bumpiness: {bounds: [0.1, pi/2]}

@@ -39,10 +39,10 @@ def main():
         for blend, widths in list(STUDIES.items()) + [("chain_width", CHAIN_WIDTHS)]:
             prev, prevH, prevU = None, None, None
             for w in widths:
-                if blend == "chain_width":
-                    opts = ModelOptions(chain_width=w)
-                else:
-                    opts = ModelOptions(branch_blend=blend, branch_width=w)
+                if blend == "chain_width":      # the branch switch blended as the former default
+                    opts = ModelOptions(chain_width=w, branch_width=0.01)
+                else:                           # the chain rule smoothed as the former default
+                    opts = ModelOptions(branch_blend=blend, branch_width=w, chain_width=0.02)
                 sv = InclineSolver(opts, num)
                 t0 = time.perf_counter()
                 sol = sv.solve(theta, warm=prev) if prev is not None else sv.solve(theta)

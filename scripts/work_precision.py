@@ -310,9 +310,11 @@ from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics, graded_me
 N, scheme, K, do_ipopt = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
 th0 = inc.theta_vector(25, 9, 0.6, 0.5, math.pi / 3)
 th = inc.theta_vector(25, 10, 0.6, 0.5, math.pi / 3)
-base = InclineSolver()
+from kinetic_bvp.physics.model import ModelOptions
+SMOOTHED = ModelOptions(branch_width=0.01, chain_width=0.02)   # one mesh (the scaling study)
+base = InclineSolver(SMOOTHED)
 nb = base.solve(th0)
-sv = InclineSolver(numerics=Numerics(degree=K, scheme=scheme))
+sv = InclineSolver(SMOOTHED, numerics=Numerics(degree=K, scheme=scheme))
 mesh = graded_mesh(N, 0.5)
 t0 = time.perf_counter(); col = sv.collocation(N); t_col = time.perf_counter() - t0
 t0 = time.perf_counter(); col.solver("newton", {"abstol": sv.numerics.ipopt_tol, "max_iter": 20})
@@ -476,7 +478,11 @@ def main(argv=None):
     if args.report_only:
         report(out)
         return
-    base = InclineSolver()
+    # the smoothed model (branch_width 0.01, chain_width 0.02): scipy's solve_bvp, the baseline, has
+    # no exact interfaces, and both sides of a comparison must solve the same model (issue 16
+    # measures the exact default against it)
+    from kinetic_bvp.physics.model import ModelOptions
+    base = InclineSolver(ModelOptions(branch_width=0.01, chain_width=0.02))
     t_all = time.perf_counter()
     ref_rows = []
     print("1. references", flush=True)

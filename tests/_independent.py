@@ -46,8 +46,19 @@ NU_SWITCH = sp.Rational(49, 100)      # text around eqs (2) and (15)
 NU_SINGULAR = sp.Rational(3, 5)       # G = 0.63 nu / (0.60 - nu), text after (15)
 TORQUATO = sp.Rational(63, 100)
 P_TOP = sp.Rational(37, 1000)         # eq. (39): p = 0.037 rho_s g d
-BRANCH_WIDTH = sp.Rational(1, 100)    # package default (documented option)
-CHAIN_WIDTH = sp.Rational(2, 100)     # package default (documented option)
+BRANCH_WIDTH = sp.Rational(1, 100)    # the smoothed option compared at (the default is sharp: 0)
+CHAIN_WIDTH = sp.Rational(2, 100)     # the same for the chain-length rule
+
+
+#: the same as case-file overrides (``solve_case(..., **SMOOTHED_OVERRIDES)``)
+SMOOTHED_OVERRIDES = {"model.branch_width": float(BRANCH_WIDTH), "model.chain_width": float(CHAIN_WIDTH)}
+
+
+def smoothed_options(**kw):
+    """The package's ModelOptions with the switches smoothed by the widths above (the default
+    before exact interfaces became it, issue 14), other keys as given."""
+    from kinetic_bvp.physics.model import ModelOptions
+    return ModelOptions(**{"branch_width": float(BRANCH_WIDTH), "chain_width": float(CHAIN_WIDTH), **kw})
 
 
 # ---------------------------------------------------------------------------
@@ -135,11 +146,16 @@ def eta_eq9(p, F, G, n, N, TT):
 
 
 def smooth_step(x, w):
+    """(1 + tanh(x/w))/2; the Heaviside step (1 at x >= 0) for w = 0."""
+    if w == 0:
+        return sp.Piecewise((1, x >= 0), (0, True))
     return (1 + sp.tanh(x / w)) / 2
 
 
 def softplus(x, w):
-    """w ln(1 + e^(x/w)), written as max(x, 0) + w ln(1 + e^(-|x|/w)) (no overflow)."""
+    """w ln(1 + e^(x/w)), written as max(x, 0) + w ln(1 + e^(-|x|/w)) (no overflow); max(x, 0) for w = 0."""
+    if w == 0:
+        return sp.Max(x, 0)
     return sp.Max(x, 0) + w * sp.log(1 + sp.exp(-sp.Abs(x) / w))
 
 
@@ -195,7 +211,7 @@ MAT_KEYS = ("p", "phi", "dphi", "mu", "kappa", "eta", "gamma", "L", "J", "F", "B
 
 
 @lru_cache(maxsize=None)
-def numeric_model(base_dense="leading"):
+def numeric_model(base_dense="leading", sharp=False):
     """Lambdified functions of the model (math module for scalars, numpy for arrays).
 
     ``mat(nu, T, S, e, c)`` -> dict of the material functions of :data:`MAT_KEYS`
@@ -204,9 +220,10 @@ def numeric_model(base_dense="leading"):
     ``rhs_V(V, x, th, e, c)``: d/dV of x = (S, u, nu, Q, T, y, Iu), V the partial hold-up
     (eq. 35: dV/dy = nu), y the height and Iu = int_0^y u dy;
     ``base(nu, T, S, th, e, c, psi)`` -> (u, Q) from the slip (36)-(37) and the base
-    energy balance (38), S u = Q + D.
+    energy balance (38), S u = Q + D.  ``sharp``: both switches sharp (widths 0, the default
+    model; away from the switches it is what every segment of the exact interfaces solves).
     """
-    m = material(base_dense)
+    m = material(base_dense, 0, 0) if sharp else material(base_dense)
     a = (nu, T, S, e, c)
     lam = {k: sp.lambdify(a, m[k], modules="math", cse=True) for k in MAT_KEYS}
     lam_np = {k: sp.lambdify(a, m[k], modules="numpy", cse=True) for k in MAT_KEYS}

@@ -36,13 +36,16 @@ def rk4_step_function(bvp: BVP, substeps: int) -> ca.Function:
     return ca.Function("rk4_interval", [x0, h, p, th], [x])
 
 
-def reintegration_mismatch(fun: MeshFunction, step: ca.Function, p, theta, scale_floor: float) -> float:
+def reintegration_mismatch(fun: MeshFunction, step: ca.Function, p, theta, scale_floor: float,
+                           scale=None) -> float:
     """max over states and intervals of |RK4(x_i) - x_{i+1}| / max(max |x_j|, scale_floor); inf if
-    the integration leaves the finite numbers.  ``step`` is :func:`rk4_step_function`'s."""
+    the integration leaves the finite numbers.  ``step`` is :func:`rk4_step_function`'s; ``scale``
+    (one per state) replaces the scale of fun's own nodes (a segment checked with the whole's)."""
     K1 = fun.K + 1
     X0 = fun.Z[:, ::K1]                                 # interval starts
     X1 = np.hstack([fun.Z[:, K1::K1], fun.x_end[:, None]])
     with np.errstate(all="ignore"):
         x = np.array(step(X0, np.diff(fun.mesh)[None, :], np.atleast_1d(np.asarray(p, float)), theta))
-    scale = np.maximum(np.max(np.abs(fun.node_values()), axis=1), scale_floor)
+    if scale is None:
+        scale = np.maximum(np.max(np.abs(fun.node_values()), axis=1), scale_floor)
     return float(np.nanmax(np.abs(x - X1) / scale[:, None])) if np.all(np.isfinite(x)) else math.inf

@@ -502,7 +502,7 @@ def resolve(case: dict) -> list[dict]:
         opts = mdl.ModelOptions(**model)
         num = Numerics(**numerics)
         _check_cross_keys(opts, num)
-        _check_blend(opts, out["restitution"])
+        _check_blend(opts, out["restitution"], num)
         out["model"] = opts.as_dict()
         out["numerics"] = num.__dict__.copy()
     values = out[list_key] if isinstance(out[list_key], list) else [out[list_key]]
@@ -562,19 +562,24 @@ def _no_steady_solution(scene, key, value):
                         "force); allowed (0, 90)")
 
 
-def _check_blend(opts: mdl.ModelOptions, e: float):
-    """The consistent blend needs p/T increasing in nu across the switch (else (32) is singular)."""
+def _check_blend(opts: mdl.ModelOptions, e: float, num=None):
+    """The consistent blend needs p/T increasing in nu across the switch (else (32) is singular).
+    With exact interfaces (branch_width 0) the blend is the smoothed start, of width
+    numerics.homotopy_width."""
     import numpy as np
+    from dataclasses import replace
     if opts.branch_blend != "consistent":
         return
+    name = "model.branch_width"
     if opts.branch_width == 0:
-        raise CaseError("model.branch_width = 0 (a sharp switch) needs model.branch_blend: piecewise; the "
-                        "consistent blend differentiates p/T, which jumps at nu = 0.49")
+        if num is None:
+            return
+        name, opts = "numerics.homotopy_width", replace(opts, branch_width=num.homotopy_width)
     nu = np.linspace(opts.nu_switch - 6 * opts.branch_width, opts.nu_switch + 6 * opts.branch_width, 801)
     m = mdl.material_functions(nu, np.ones_like(nu), np.ones_like(nu), e, 0.5, opts)
     if not np.all(np.isfinite(m.dphi_dnu)) or np.min(m.dphi_dnu) <= 0:
         w = opts.branch_width
-        raise CaseError(f"model.branch_width = {w:g} is too small for the consistent blend at restitution "
+        raise CaseError(f"{name} = {w:g} is too small for the consistent blend at restitution "
                         f"{e:g}: p/T then decreases with nu near {opts.nu_switch} (p/T jumps down across the "
                         "switch), which makes (32) singular. Use a larger width or branch_blend: piecewise.")
 

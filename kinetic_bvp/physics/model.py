@@ -20,7 +20,10 @@ Non-smooth points of the paper's model, and how they are handled here
 * the chain-length rule of eq. (33): ``chain_rule = "max"`` (default) uses
   L = max(d, L_20) with L_20 from eq. (20), smoothed by a softplus of width
   ``chain_width``; ``chain_rule = "printed"`` switches on the printed criterion
-  15 (1-e^2) c^2 G^2/3 / (8J) > 1, smoothed by a tanh step of the same width.
+  15 (1-e^2) c^2 G^2/3 / (8J) > 1, smoothed by a tanh step of the same width;
+  ``chain_width = 0`` is sharp.  Two internal values fix one side of either rule everywhere,
+  ``"formula"`` (L = L_20) and ``"diameter"`` (L = d): the segments of the exact interfaces
+  (:mod:`kinetic_bvp.scenes.incline.exact`), not case-file choices.
 """
 from __future__ import annotations
 
@@ -56,15 +59,21 @@ class ModelOptions:
 
     Attributes
     ----------
-    branch_width : width in nu of the tanh blend between the branches (0: sharp).
-    branch_blend : "consistent" (default): p/T is the blend and its derivative
+    branch_width : width in nu of the tanh blend between the branches; 0 (default) is a sharp
+        switch in these material functions, and the incline solver then solves the switch as
+        exact interfaces between segments (:mod:`kinetic_bvp.scenes.incline.exact`).
+    branch_blend : the reading of the switch.  With exact interfaces: "consistent" (default; p
+        continuous and nu jumping, as the y-momentum balance (31) asks) or "piecewise" (nu
+        continuous and p jumping, the printed ODE (32) integrated through the switch).  With a
+        blend: "consistent": p/T is the blend and its derivative
         in (32) is the exact derivative of the blend, so that p' = -rho g cos(theta)
         holds exactly; needs branch_width above the value where the blended p/T
         stops increasing with nu (about 0.0045 at e = 0.6).  "piecewise": each
         branch's own d(p/T)/dnu is blended, the sharp limit being the paper's
         piecewise ODE with nu continuous and a jump of p/T at nu = 0.49.
     chain_rule : "max" or "printed" (see module docstring).
-    chain_width : smoothing width of the chain-length rule (0: sharp).
+    chain_width : smoothing width of the chain-length rule; 0 (default) is sharp, and an exact
+        interface in the incline solver.
     eta_dense : "leading" (default: eq. 10 to leading order in G, the paper's
         dense-branch rule read as applying to every coefficient), "gd99"
         (eq. 10 as it stands, with the dense G) or "zero".
@@ -73,14 +82,14 @@ class ModelOptions:
     nu_switch, nu_singular, torquato_coefficient: 0.49, 0.60, 0.63 in the paper.
     """
 
-    branch_width: float = key(0.01, interval=(0.0, 0.1, False, False),
-        why="width in nu of the blend at the switch; 0 is sharp (needs `branch_blend: piecewise`)")
+    branch_width: float = key(0.0, interval=(0.0, 0.1, False, False),
+        why="0 (default): the switch at nu_switch as exact interfaces (docs/model.md); > 0: a tanh blend of this width")
     branch_blend: str = key('consistent', choices=('consistent', 'piecewise'),
-        why="docs/model.md")
+        why="the reading of the switch: consistent (p continuous, nu jumps) or piecewise (nu continuous, p jumps); docs/model.md")
     chain_rule: str = key('max', choices=('max', 'printed'),
         why="NOTES.md: (33) read as max(d, formula)")
-    chain_width: float = key(0.02, interval=(0.0, 1.0, False, False),
-        why="smoothing of the chain-length rule")
+    chain_width: float = key(0.0, interval=(0.0, 1.0, False, False),
+        why="0 (default): the chain-length switch as exact interfaces; > 0: smoothed over this width in L/d")
     eta_dense: str = key('leading', choices=('leading', 'gd99', 'zero'),
         why="NOTES.md: eta to leading order in G in the dense branch")
     base_dense: str = key('leading', choices=('leading', 'full'),
@@ -110,6 +119,7 @@ class MaterialState:
     L: object
     G: object
     blend: object      # weight of the dense branch
+    chain: object      # switch of the chain-length rule (33) in the dense branch: L = L_20 where > 0
     J: object
     F: object
     B: object
@@ -161,6 +171,10 @@ def material_functions(nu, T, S, e, c, opts: ModelOptions) -> MaterialState:
         raise ValueError(f"branch_blend must be 'consistent' or 'piecewise', not {opts.branch_blend!r}")
     p = phi * T
     ratio = S / p
+    if opts.chain_rule == "printed":
+        chain = ct.chain_length_criterion(c, Gt, e, Jt) - 1.0
+    else:
+        chain = ct.chain_length_from_stress_ratio(1.0, c, Gt, e, Jt, ratio) - 1.0
     if opts.chain_rule == "max":
         L20 = ct.chain_length_from_stress_ratio(1.0, c, Gt, e, Jt, ratio)
         L = 1.0 + bk.softplus(L20 - 1.0, opts.chain_width)
@@ -168,6 +182,10 @@ def material_functions(nu, T, S, e, c, opts: ModelOptions) -> MaterialState:
         L20 = ct.chain_length_from_stress_ratio(1.0, c, Gt, e, Jt, ratio)
         crit = ct.chain_length_criterion(c, Gt, e, Jt)
         L = 1.0 + bk.smooth_step(crit - 1.0, opts.chain_width) * (L20 - 1.0)
+    elif opts.chain_rule == "formula":      # one side of either rule everywhere: L = L_20 (eq. 20)
+        L = ct.chain_length_from_stress_ratio(1.0, c, Gt, e, Jt, ratio)
+    elif opts.chain_rule == "diameter":     # the other side: L = d
+        L = 1.0 + 0.0 * nu
     else:
         raise ValueError(f"chain_rule must be 'max' or 'printed', not {opts.chain_rule!r}")
     gamt = ct.collisional_dissipation(rho, Gt, L, e, T)
@@ -184,7 +202,7 @@ def material_functions(nu, T, S, e, c, opts: ModelOptions) -> MaterialState:
         p=p, phi=phi, dphi_dnu=dphi,
         mu=blend(mud, mut), kappa=blend(kad, kat), eta=blend(etad, etat),
         gamma=blend(gamd, gamt), L=blend(1.0 + 0.0 * nu, L), G=blend(Gd, Gt),
-        blend=s, J=blend(Jd, Jt), F=blend(Fd, Fb), B=blend(Bd, Bt))
+        blend=s, chain=chain, J=blend(Jd, Jt), F=blend(Fd, Fb), B=blend(Bd, Bt))
 
 
 #: Position of each named parameter in a parameter vector (``theta[P.holdup]``).

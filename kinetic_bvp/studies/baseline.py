@@ -185,7 +185,7 @@ def start_nodes(start, options: mdl.ModelOptions | None = None, transformed: boo
     nodes, or on ``nodes`` (abscissae in [0, 1]) if given; node arrays are
     interpolated linearly onto ``nodes`` if given.
     """
-    options = options or mdl.ModelOptions()
+    options = options or getattr(start, "options", None) or mdl.ModelOptions()
     src_tr = True if start_transformed is None else bool(start_transformed)
     fun = None
     if hasattr(start, "fun") and start.fun is None:
@@ -255,7 +255,8 @@ def scipy_solve(theta, options: mdl.ModelOptions | None, start, tol: float = 1e-
     """Solve the incline BVP with :func:`scipy.integrate.solve_bvp` from ``start``.
 
     ``theta``: parameter vector (:func:`kinetic_bvp.scenes.incline.problem.theta_vector`);
-    ``options``: :class:`~kinetic_bvp.physics.model.ModelOptions` (None: defaults);
+    ``options``: :class:`~kinetic_bvp.physics.model.ModelOptions` (None: those of ``start`` if it is a
+    solution, else the defaults; scipy has no exact interfaces, so give a smoothed model);
     ``start``, ``nodes``, ``start_transformed``: see :func:`start_nodes`;
     ``tol``, ``bc_tol``, ``max_nodes``, ``verbose``: solve_bvp's;
     ``transformed``: solver states (S, u, chi, Q, ln T, V) or physical ones;
@@ -263,7 +264,7 @@ def scipy_solve(theta, options: mdl.ModelOptions | None, start, tol: float = 1e-
     "casadi" (exact, from CasADi).  Never raises on a solver failure: the
     result's ``status``/``message`` say why (see :data:`STATUS_MESSAGES`).
     """
-    options = options or mdl.ModelOptions()
+    options = options or getattr(start, "options", None) or mdl.ModelOptions()
     theta = np.asarray(theta, float)
     if jacobian not in ("fd", "casadi"):
         raise ValueError(f"jacobian must be 'fd' or 'casadi', not {jacobian!r}")

@@ -95,6 +95,9 @@ FREE_PARAMETERS = ("restitution", "chain_constant", "bumpiness", "top_pressure",
 #: The paper's own choice, drawn beside the fit.
 PAPER_PARAMETERS = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": math.pi / 3}
 TOP_KEYS = ("name", "description", "base", "free", "data", "compare", "fit")
+#: The widths of the switches in a fit unless its base sets them: the former smoothed default of
+#: incline cases (exact interfaces split the depth into segments, which the joint NLP has not got).
+FIT_SMOOTHING = {"branch_width": 0.01, "chain_width": 0.02}
 POINT_KEYS = ("id", "inclination_deg", "holdup", "H_over_d", "H_sigma", "U", "U_sigma")
 POULIQUEN_KEYS = ("inclination_deg", "H_over_d", "H_over_h_stop", "U_relative_sigma")
 #: fit options: key -> (default, lower, upper) or (default, choices)
@@ -228,6 +231,12 @@ def resolve_fit_spec(data: dict) -> FitSpec:
                                 "from the data points, and a fit is of the incline scene")
     if "description" in data:
         cfg.check_free_text("description", data["description"])
+    model_in = base_in.get("model")
+    if model_in is None or isinstance(model_in, dict):
+        # the fit's joint NLP is built on one collocation mesh: unless the base says otherwise, the
+        # switches are smoothed by FIT_SMOOTHING (exact interfaces, the default of a case, are refused
+        # by run_fit with the way out)
+        base_in = dict(base_in, model={**FIT_SMOOTHING, **(model_in or {})})
     base = cfg.resolve(dict(base_in, scene="incline", name=data.get("name", "fit"),
                             inclination_deg=25.0, holdup=1.0))[0]
     for k in ("inclination_deg", "holdup", "id"):
@@ -1092,6 +1101,12 @@ def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
     t0 = time.perf_counter()
     echo = echo or (lambda *a, **k: None)
     solver = solver_for(dict(spec.base, inclination_deg=25.0, holdup=1.0))
+    if solver.exact or solver.options.chain_width == 0:
+        raise cfg.CaseError(
+            "the fit needs the smoothed switches for now: model.branch_width = 0 or model.chain_width = 0 "
+            "(exact interfaces) in the fit's base is refused; leave them out (the fit then uses 0.01 and "
+            "0.02) or set widths > 0.  Its joint NLP is built on one collocation mesh, and exact interfaces "
+            "split the depth into segments (docs/fit.md)")
     names = [f.name for f in spec.free]
     init = spec.parameters()
     opt = spec.options

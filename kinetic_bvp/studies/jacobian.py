@@ -60,7 +60,12 @@ def _first_case(case_or_path, overrides=()):
 
 
 def _state_at_guess(solver, theta):
-    """(col, w, P, mesh, H, theta used, note) at the solver's cold start (see module docstring)."""
+    """(col, w, P, mesh, H, theta used, note) at the solver's cold start (see module docstring).
+    With exact interfaces the first system solved is the smoothed start's (``solver.companion``)."""
+    if getattr(solver, "exact", False):
+        col, w, P, mesh, H, th, note = _state_at_guess(solver.companion, theta)
+        return col, w, P, mesh, H, th, (note + f" (the smoothed start of the exact interfaces: switch blended "
+                                        f"over {solver.numerics.homotopy_width:g})")
     nm = solver.numerics
     mesh = graded_mesh(nm.intervals, nm.grading)
     col = solver.collocation(nm.intervals)
@@ -80,6 +85,14 @@ def _state_at_solution(solver, theta, sol=None):
     sol = sol if sol is not None else solver.solve(theta)
     if sol.fun is None:
         raise RuntimeError(f"the case did not solve ({sol.outcome}): {sol.message}")
+    if sol.segments is not None:                  # the stacked problem of the exact interfaces
+        labels, fun, p, xs, ps = sol.stats["stacked"]
+        col = solver.interfaces.workspace(labels).collocation(fun.N)
+        w = col.encode(fun.node_values(), p, xs, ps)
+        P = col.parameters(sol.theta, np.diff(fun.mesh), xs, ps)
+        note = (f"converged solution ({sol.outcome}) with exact interfaces: {len(labels)} segments stacked "
+                f"({sol.stats.get('segments_text', '')}), each on the final mesh of {fun.N} intervals")
+        return col, w, P, fun.mesh, float(sol.H), np.asarray(sol.theta), note, sol
     fun = sol.fun
     col = solver.collocation(fun.N)
     xs = np.asarray(sol.stats.get("x_scale"), float)
@@ -137,12 +150,25 @@ def fd_jacobian(g, w, Js, rel_step=None):
                           shape=Js.shape)
 
 
-def _depths(col, mesh, H):
-    """y/d of every row and every column (None for the H column)."""
+def _depths(col, mesh, H, ends=None):
+    """y/d of every row and every column (None for the H column).  ``ends``: the segment ends of a
+    stacked problem (:mod:`kinetic_bvp.bvp.stacked`), whose names carry their segment as '[j]'."""
+    from ..bvp.stacked import forward
     h = np.diff(mesh)
     tau = col.tau
+
+    def y(t, name):
+        if ends is None:
+            return t * H
+        j = int(name.rsplit("[", 1)[1].rstrip("]")) - 1 if name.endswith("]") else 0
+        L = ends[j + 1] - ends[j]
+        return (ends[j] + L * t if forward(j) else ends[j + 1] - L * t) * H
+
     rows = []
-    for kind, _, i, j in col.row_labels():
+    for kind, name, i, j in col.row_labels():
+        if kind in ("bc_a", "bc_b") and ends is not None and name.startswith("interface "):
+            rows.append(float(ends[int(name.split()[1].rstrip(":"))]) * H)
+            continue
         if kind == "bc_a":
             t = 0.0
         elif kind == "bc_b":
@@ -151,15 +177,16 @@ def _depths(col, mesh, H):
             t = mesh[i + 1]
         else:
             t = mesh[i] + h[i] * tau[j]
-        rows.append(t * H)
+        rows.append(y(t, name) if kind not in ("bc_a", "bc_b") or ends is None else
+                    (0.0 if name in col.bvp.bc_a_names[:3] and kind == "bc_a" else H))
     cols = []
-    for _, i, r in col.column_labels():
+    for name, i, r in col.column_labels():
         if i < 0:
             cols.append(None)
         elif i == col.N:
-            cols.append(H)
+            cols.append(y(1.0, name))
         else:
-            cols.append((mesh[i] + h[i] * tau[r]) * H)
+            cols.append(y(mesh[i] + h[i] * tau[r], name))
     return rows, cols
 
 
@@ -225,13 +252,14 @@ def jacobian_report(case_or_path, at: str = "solution", overrides=(), fd: bool =
         col, w, P, mesh, H, th, note = _state_at_guess(solver, theta)
     else:
         col, w, P, mesh, H, th, note, sol = _state_at_solution(solver, theta, solution)
+    ends = None if sol is None or sol.segments is None else sol.ends
     Jdm = col.jacobian_function()(w, P)
     Js = to_scipy(Jdm)
     n, m = Js.shape
     n_border = col.bvp.n_p
     lower, upper = _bandwidths(Js, n_border)
     g = np.array(col.g_fun(w, P)).ravel()
-    rows_y, cols_y = _depths(col, mesh, H)
+    rows_y, cols_y = _depths(col, mesh, H, ends)
     rlab, clab = col.row_labels(), col.column_labels()
     sp = Jdm.sparsity()
     rep = {

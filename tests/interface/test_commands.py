@@ -188,14 +188,17 @@ def test_jacobian_command(cli, tmp_path):
     js = strict_json(out / "jacobian.json")
     assert js["ok"] is True and js["case"]["holdup"] == 3 and set(js["reports"]) == {"guess", "solution"}
     ref = solve_case(CONFIGS / "fig1_22deg.yaml", holdup=3)
+    m = len(ref.segments)                  # exact interfaces: m segments stacked at the solution
+    assert m >= 2                          # 22 deg: the chain-length switch inside the dense flow
     for at, rep in js["reports"].items():
-        N, K, nx, npar = rep["intervals"], rep["degree"], 6, 1
+        seg = m if at == "solution" else 1  # the guess is the smoothed start's, one segment
+        N, K, nx, npar = rep["intervals"], rep["degree"], 6 * seg, seg
         assert K == 3 and rep["scheme"] == "legendre"
-        # unknowns: N (K+1) states per interval, the end value, and H; a square system
+        # unknowns: N (K+1) states per interval, the end value, H and the interfaces; a square system
         assert rep["unknowns"] == N * (K + 1) * nx + nx + npar == rep["rows"] == rep["columns"]
         assert rep["structural_rank"] == rep["structural_rank_scipy"] == rep["unknowns"]
         assert rep["full_structural_rank"] is True
-        assert rep["border_columns"] == ["H"]
+        assert rep["border_columns"] == ["H"] + [f"xi_{k}" for k in range(1, seg)]
         fd = rep["ad_vs_fd"]
         # central differences with step eps^(1/3): truncation and rounding errors ~ eps^(2/3) = 4e-11
         # relative to the entries' scale, times the derivatives' size; 1e-6 is far above that and far
@@ -211,13 +214,14 @@ def test_jacobian_command(cli, tmp_path):
         png(out / rep["sparsity_png"])
         assert rep["sparsity_png"] == f"jacobian_{at}_sparsity.png"
     sol = js["reports"]["solution"]
-    assert sol["outcome"] == "converged" and sol["intervals"] == ref.fun.N
+    assert sol["outcome"] == "converged" and sol["intervals"] * m == ref.fun.N
     assert sol["residual_max"] <= 1e-8                     # the solver's verification limit
     assert sol["residual_max"] == pytest.approx(ref.checks.nlp_residual, abs=1e-12)
     assert sol["holdup"] == 3 and sol["inclination_deg"] == pytest.approx(22.0, rel=1e-12)
     assert js["reports"]["guess"]["residual_max"] > 1e-3    # the guess is not a solution
     png(out / sol["residual_png"])
-    assert "structural rank 1207 of 1207 unknowns (full)" in o
+    n = js["reports"]["solution"]["unknowns"]
+    assert f"structural rank {n} of {n} unknowns (full)" in o
 
 
 def test_jacobian_of_a_case_that_does_not_solve_exits_1(cli, tmp_path, monkeypatch):

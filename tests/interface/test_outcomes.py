@@ -383,7 +383,8 @@ def test_sweep_bad_spec_exit_2(cli, tmp_path):
 # ---------------------------------------------------------------------------
 # Fit
 # ---------------------------------------------------------------------------
-BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3"}
+BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3",
+        "model": {"branch_width": 0.01, "chain_width": 0.02}}     # the fit needs the smoothed switch (docs/fit.md)
 # one point at 25 deg, hold-up 6: the model gives U = 2.97 at c = 0.5; U = 1.6 asks for c = 0.34
 POINT = {"id": "a", "inclination_deg": 25, "holdup": 6, "U": 1.6, "U_sigma": 0.02}
 C_FREE = {"chain_constant": {"bounds": [0.2, 1.0]}}

@@ -42,6 +42,7 @@ COMPANIONS = {
     ("model", "nu_singular"): {"model": {"branch_blend": "piecewise", "nu_switch": 0.3}},
     ("model", "torquato_coefficient"): {"model": {"branch_blend": "piecewise"}},
     ("model", "chain_width"): {"model": {"branch_blend": "piecewise"}},
+    ("numerics", "homotopy_width"): {"model": {"branch_blend": "piecewise"}},   # the consistent blend's monotonicity
     ("numerics", "intervals"): {"numerics": {"max_intervals": 200000}},  # intervals <= max_intervals
     ("numerics", "max_intervals"): {"numerics": {"intervals": 4}},
 }

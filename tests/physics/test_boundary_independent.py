@@ -170,7 +170,7 @@ def test_model_base_residuals_use_the_branch_G_at_the_base(base_dense, e, psi):
     Can fail: at nu = 0.30 a base built with the dense G in B and F (the bug "the dilute
     base uses the dense G") must give a slip residual above 1e-3; asserted below.
     """
-    opts = mdl.ModelOptions(base_dense=base_dense)
+    opts = ind.smoothed_options(base_dense=base_dense)
     model = ind.numeric_model(base_dense)
     theta = inc.theta_vector(25.0, 10.0, e, 0.5, psi)
     th = float(theta[0])
@@ -228,7 +228,7 @@ def test_model_top_residuals_vanish_at_the_independent_top_state(p_top, coef):
     tan^2(theta).  Can fail: the same state with the (39) coefficient changed by 1 % gives
     a pressure residual of 1 %.
     """
-    opts = mdl.ModelOptions()
+    opts = ind.smoothed_options()
     model = ind.numeric_model()
     theta = inc.theta_vector(27.0, 8.0, 0.6, 0.5, math.pi / 3, top_pressure=p_top, top_flux_coefficient=coef)
     th = float(theta[0])
@@ -278,7 +278,7 @@ def test_slip_is_unbounded_as_psi_goes_to_zero():
     assert last > 1e8                       # 2/psi^2 = 2e8 at psi = 1e-4
     # through the model: the slip ratio u/T^1/2 that zeroes (36) diverges, with the sign of S/p
     # (dense base, nu = 0.55: the blend weight is 1 - 1e-26, so J, F, B are the dense ones above)
-    opts = mdl.ModelOptions()
+    opts = ind.smoothed_options()
     S0, nu0, T0 = 2.0, 0.55, 0.04
     p0 = ind.numeric_model()["mat"](nu0, T0, S0, 0.6, 0.5)["p"]
     last = 0.0
@@ -333,7 +333,7 @@ def test_base_dissipation_vanishes_for_elastic_grains_and_is_a_loss():
         D = bc.base_dissipation(p, T, e, psi)
         assert D > 0
         assert abs(D / (1 - e) / ref - 1) < 1e-9     # 1 - e computed in floating point: eps/(1-e)
-    opts = mdl.ModelOptions()
+    opts = ind.smoothed_options()
     model = ind.numeric_model()
     S0, nu0, T0 = 4.0, 0.55, 0.05
     for e in (1.0, 0.9, 0.6):
@@ -348,10 +348,17 @@ def test_base_dissipation_vanishes_for_elastic_grains_and_is_a_loss():
 # ===========================================================================
 # A solved case closes the energy budget, with the base flux of (38)
 # ===========================================================================
-@pytest.fixture(scope="module")
-def solved25():
+@pytest.fixture(scope="module", params=["exact", "smoothed"])
+def solved25(request):
+    """25 deg, hold-up 10: the default (exact interfaces: three segments, the dense core with and
+    without chains and the collisional top) and the smoothed model; the checks below evaluate the
+    independent model with the same switches (sharp at Gauss points, which lie inside segments)."""
     from kinetic_bvp import solve_case
-    return solve_case(str(Path(__file__).resolve().parents[2] / "configs" / "fig1_25deg.yaml"), holdup=10)
+    extra = {} if request.param == "exact" else {"model.branch_width": 0.01, "model.chain_width": 0.02}
+    sol = solve_case(str(Path(__file__).resolve().parents[2] / "configs" / "fig1_25deg.yaml"), holdup=10, **extra)
+    sol.independent = ind.numeric_model(sharp=request.param == "exact")
+    assert (sol.segments is not None and len(sol.segments) == 3) == (request.param == "exact")
+    return sol
 
 
 def _gauss_profiles(sol, n=8):
@@ -388,7 +395,7 @@ def test_solved_case_closes_the_energy_budget_with_the_base_flux(solved25):
     sol = solved25
     assert sol.converged, (sol.outcome, sol.message)
     e, c, psi, th = 0.6, 0.5, math.pi / 3, math.radians(25.0)
-    model = ind.numeric_model()
+    model = sol.independent
     prof, w = _gauss_profiles(sol)
     gamma = model["mat_np"](prof["nu"], prof["T"], prof["S"], e, c)["gamma"]
     work = math.sin(th) * float(np.sum(w * prof["nu"] * prof["u"]))

@@ -189,8 +189,8 @@ def _hydrostatic_residual(x, theta, opts):
     (mdl.ModelOptions(branch_width=0.0, branch_blend="piecewise"), 0.05, 0.48),   # dilute branch
     (mdl.ModelOptions(branch_width=0.0, branch_blend="piecewise"), 0.49, 0.595),  # dense branch
     (mdl.ModelOptions(branch_width=0.0, branch_blend="consistent"), 0.05, 0.595),
-    (mdl.ModelOptions(), 0.05, 0.595),                                             # default: consistent blend
-    (mdl.ModelOptions(), 0.47, 0.51),                                              # ... inside the blend
+    (mdl.ModelOptions(branch_width=0.01), 0.05, 0.595),                            # consistent blend
+    (mdl.ModelOptions(branch_width=0.01), 0.47, 0.51),                             # ... inside the blend
     (mdl.ModelOptions(branch_width=0.02, eta_dense="gd99"), 0.40, 0.595),
     (mdl.ModelOptions(eta_dense="zero", chain_rule="printed"), 0.40, 0.595),
 ])
@@ -227,7 +227,7 @@ def test_eq32_check_can_fail(rng):
     assert np.median(np.abs(p_prime + nu * np.cos(theta[0])) / (nu * np.cos(theta[0]))) > 1e-2
     # (theta[2] = e < 1 here; at e = 1 the (1+4G) form would coincide with Phi)
     # 'piecewise' blend with a finite width drops d s/d nu (phi_dense - phi_dilute): p' is off near 0.49
-    opts_pw = mdl.ModelOptions(branch_blend="piecewise")
+    opts_pw = mdl.ModelOptions(branch_blend="piecewise", branch_width=0.01)
     x = _random_states(rng, 50, 0.485, 0.495)
     res, scale, _, _ = _hydrostatic_residual(x, theta, opts_pw)
     assert np.max(np.abs(res) / scale) > 1e-3

@@ -59,7 +59,7 @@ def test_material_functions_match_the_independent_transcription(base_dense, e, c
     rng = np.random.default_rng(int(100 * e + 10 * c))
     nu, T, S = _states(rng, e, c)
     want = ind.numeric_model(base_dense)["mat_np"](nu, T, S, e, c)
-    got = mdl.material_functions(nu, T, S, e, c, mdl.ModelOptions(base_dense=base_dense))
+    got = mdl.material_functions(nu, T, S, e, c, ind.smoothed_options(base_dense=base_dense))
     for k in KEYS:
         _compare(getattr(got, FIELD.get(k, k)), want[k], nu, k)
     # the blended G: Carnahan-Starling below the switch, Torquato above
@@ -96,7 +96,7 @@ def test_eta_dense_options(variant):
     T = np.full_like(nu, 0.02)
     e = 0.6
     S = 0.3 * 4 * nu * T
-    got = mdl.material_functions(nu, T, S, e, 0.5, mdl.ModelOptions(eta_dense=variant))
+    got = mdl.material_functions(nu, T, S, e, 0.5, ind.smoothed_options(eta_dense=variant))
     m = ind.numeric_model()["mat_np"](nu, T, S, e, 0.5)      # eta blended with the leading form
     dense, lead = _eta_dense_branch(variant, nu, T, e), _eta_dense_branch("leading", nu, T, e)
     want = m["eta"] + m["s"] * (dense - lead)                 # the same blend with this variant
@@ -109,7 +109,7 @@ def test_eta_dense_options(variant):
 
 @pytest.mark.parametrize("key,value", [("branch_blend", "smooth"), ("chain_rule", "min")])
 def test_unknown_structural_option_is_refused_by_name(key, value):
-    opts = mdl.ModelOptions(**{key: value})
+    opts = ind.smoothed_options(**{key: value})
     nu = np.array([0.55])
     with pytest.raises(ValueError, match=f"{key} must be .* not '{value}'"):
         mdl.material_functions(nu, nu * 0 + 0.1, nu * 0 + 0.1, 0.6, 0.5, opts)
@@ -118,7 +118,7 @@ def test_unknown_structural_option_is_refused_by_name(key, value):
 def test_model_options_are_immutable_and_hashable():
     """Options identify a built model (one NLP per structural choice): they must not change
     after the model is built, and equal options must hash equal."""
-    a, b = mdl.ModelOptions(), mdl.ModelOptions()
+    a, b = ind.smoothed_options(), ind.smoothed_options()
     assert a == b and hash(a) == hash(b)
     with pytest.raises(dataclasses.FrozenInstanceError):
         a.branch_width = 0.0
@@ -141,7 +141,7 @@ def test_printed_chain_length_rule_of_eq33():
     crits = []
     for e, c in [(0.2, 0.6), (0.6, 0.3), (0.9, 0.1)]:
         nu, T, S = _states(rng, e, c)
-        got = mdl.material_functions(nu, T, S, e, c, mdl.ModelOptions(chain_rule="printed")).L
+        got = mdl.material_functions(nu, T, S, e, c, ind.smoothed_options(chain_rule="printed")).L
         _compare(got, f(nu, T, S, e, c), nu, f"L printed (e = {e}, c = {c})")
         crits.append(sp.lambdify((nu_, e_, c_), crit, "numpy")(nu[nu > 0.52], e, c))
     crits = np.concatenate(crits)                 # both sides of the switch occur

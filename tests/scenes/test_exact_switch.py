@@ -1,64 +1,115 @@
-"""The incline with an exact interface at nu = 0.49 (kinetic_bvp.scenes.incline.exact, issue 14):
-the smoothed models approach it as their width goes to 0, and each reading is the limit of its
-own blend.  25 deg, hold-up 10: a dense flow with a thin collisional layer at the top."""
+"""The incline's switches as exact interfaces, the default (issue 14): the segments, the two
+readings of the branch switch at nu = 0.49, the chain-length switch, the width -> 0 limit of the
+smoothed models, and mesh halving.  25 deg, hold-up 10: a dense flow with chains up to 16.6 d, a
+dense layer with L = d above it and a thin collisional layer at the top."""
+import json
+
 import pytest
 
 from kinetic_bvp import solve_case
-from kinetic_bvp.scenes.incline.exact import depth_average_velocity, exact_interface_solution
+from kinetic_bvp.io import config as cfg
+from kinetic_bvp.scenes.incline.exact import halving_change
 
-CASE = dict(inclination_deg=25.0, holdup=10.0)
+CASE = "configs/fig1_25deg.yaml"
+AT = dict(inclination_deg=25.0, holdup=10.0)
+TIGHT = {"numerics.defect_tol": 1e-6}       # the discretisation error below 1e-9: the gaps are the model's
 
 
 @pytest.fixture(scope="module")
-def start():
-    sol = solve_case("configs/fig1_25deg.yaml", **CASE)
-    assert sol.converged
+def exact():
+    sol = solve_case(CASE, **AT)
+    assert sol.converged, sol.message
     return sol
 
 
-@pytest.mark.slow
-def test_the_piecewise_blend_tends_to_the_exact_piecewise_interface(start):
-    r = exact_interface_solution(start, "piecewise")
-    assert r.success and r.branches == [1, 0], r.message
-    H, U = float(r.p[0]), depth_average_velocity(r)
+def test_the_default_is_exact_interfaces_in_the_consistent_reading(exact):
+    assert exact.options.branch_width == 0 and exact.options.chain_width == 0
+    assert exact.options.branch_blend == "consistent"
+    # dense with chains (L = L_20 > d), dense with L = d, collisional at the top
+    assert exact.segments == [2, 1, 0]
+    chain, branch = exact.interfaces()
+    # the chain switch: every state continuous, and L_20 = d there (rule max: L continuous)
+    assert chain["nu_below"] == pytest.approx(chain["nu_above"], abs=1e-12) and abs(chain["p_jump"]) < 1e-12
+    assert chain["L_below"] == pytest.approx(1.0, abs=1e-10) and chain["L_above"] == 1.0
+    # the branch switch: p continuous, nu jumps from 0.49 (dense side) to the collisional value
+    # with the same p/T (0.4783 at e = 0.6)
+    assert branch["nu_below"] == pytest.approx(0.49, abs=1e-12)
+    assert branch["nu_above"] == pytest.approx(0.47828, abs=1e-4)
+    assert abs(branch["p_jump"]) < 1e-12 * branch["p_below"]
+    # the global balances hold across both interfaces
+    c = exact.checks
+    assert c.pressure_balance < 1e-8 and c.shear_balance < 1e-9 and c.holdup_balance < 1e-9
+    # and summary.json says so
+    sw = json.loads(json.dumps(exact.summary()))["switch"]
+    assert sw["form"] == "exact interfaces" and sw["reading"] == "consistent"
+    assert [s["branch"] for s in sw["segments"]] == ["dense, L = L_20", "dense, L = d", "collisional"]
+    assert sw["segments"][1]["from_y_over_d"] == pytest.approx(chain["y_over_d"], abs=1e-12)
+
+
+def test_the_piecewise_reading_keeps_nu_continuous_and_reports_the_pressure_jump():
+    sol = solve_case(CASE, **AT, **{"model.branch_blend": "piecewise"})
+    assert sol.converged, sol.message
+    branch = sol.interfaces()[-1]
+    assert branch["nu_below"] == pytest.approx(0.49, abs=1e-12) and branch["nu_above"] == pytest.approx(0.49, abs=1e-12)
+    # p jumps with p/T: at e = 0.6, 8.98 (dense) against 9.92 (collisional) at 0.49
+    assert 0.10 < branch["p_jump"] / branch["p_below"] < 0.11
+    # which the pressure balance sees and reports (it is not a check of this reading)
+    assert sol.checks.pressure_balance == pytest.approx(branch["p_jump"] / sol.profiles["p"][0], rel=1e-6)
+    # the two readings are different models: 1e-3 apart in H
+    assert abs(sol.H / solve_case(CASE, **AT).H - 1) > 5e-4
+
+
+@pytest.mark.parametrize("reading", ["consistent", "piecewise"])
+def test_halving_the_mesh_changes_H_and_U_by_less_than_1e_8(exact, reading):
+    sol = exact if reading == "consistent" else solve_case(CASE, **AT, **{"model.branch_blend": reading})
+    dH, dU = halving_change(sol)
+    assert 0 < dH < 1e-8 and 0 < dU < 1e-8, (dH, dU)       # a re-solve (not 0), within the target
+
+
+def test_the_smoothed_piecewise_blend_tends_to_the_exact_piecewise_interface():
+    # branch_width = w, chain_width = 2 w against both sharp; measured (scripts/exact_limit.py):
+    # H 5.0e-5, 2.2e-7, 2.3e-8 and U 4.6e-4, 2.6e-6, 1.6e-7 at w = 1e-2, 1e-3, 1e-4: a rate of
+    # 2.3 over the first decade, 1.0 over the second (the blend's error is first order in w once
+    # the blend lies inside the layers of the flow).  A wrong interface condition or a switch on
+    # the wrong side leaves a gap that does not fall with w.
+    piece = {"model.branch_blend": "piecewise"}
+    ex = solve_case(CASE, **AT, **TIGHT, **piece)
     gaps = []
     for w in (1e-2, 1e-3, 1e-4):
-        s = solve_case("configs/fig1_25deg.yaml", **CASE, **{"model.branch_blend": "piecewise",
-                                                             "model.branch_width": w})
-        assert s.converged, s.message
-        gaps.append((abs(s.H - H) / H, abs(s.U - U) / U))
-    # measured: H 5.9e-5, 3.2e-7, 2.2e-8; U 4.8e-4, 2.8e-6, 1.5e-7 (the last near the blend's own
-    # discretisation error): the gap falls with the width, at least tenfold over the first decade
+        s = solve_case(CASE, **AT, **TIGHT, **piece, **{"model.branch_width": w, "model.chain_width": 2 * w})
+        assert s.converged and s.segments is None, s.message
+        gaps.append((abs(s.H / ex.H - 1), abs(s.U / ex.U - 1)))
     for k in (0, 1):
-        assert gaps[0][k] > 10 * gaps[1][k] and gaps[1][k] > gaps[2][k], gaps
-    assert gaps[2][0] < 1e-6 and gaps[2][1] < 1e-5, gaps
+        assert gaps[0][k] > 30 * gaps[1][k] and gaps[1][k] > 5 * gaps[2][k], gaps
+    assert gaps[2][0] < 1e-7 and gaps[2][1] < 1e-6, gaps
 
 
-@pytest.mark.slow
-def test_the_default_blend_is_near_the_exact_consistent_interface(start):
-    r = exact_interface_solution(start, "consistent")
-    assert r.success and r.branches == [1, 0], r.message
-    H, U = float(r.p[0]), depth_average_velocity(r)
-    # the shipped default (consistent blend, width 0.01) is 1.5e-5 in H and 9e-6 in U from it,
-    # the piecewise reading 1e-3 and 7e-3 away: the two readings are different models
-    assert abs(start.H - H) / H < 1e-4 and abs(start.U - U) / U < 1e-4
-    p = exact_interface_solution(start, "piecewise")
-    assert abs(float(p.p[0]) - H) / H > 5e-4
+def test_the_former_smoothed_default_is_near_the_exact_consistent_interface(exact):
+    # the consistent blend has no limit below w ~ 0.0045 (its p/T stops increasing with nu): the
+    # former default, w = 0.01 (chain_width 0.02), is 2e-5 from the exact consistent interface in H and U
+    s = solve_case(CASE, **AT, **{"model.branch_width": 0.01, "model.chain_width": 0.02})
+    assert 1e-6 < abs(s.H / exact.H - 1) < 1e-4 and 1e-6 < abs(s.U / exact.U - 1) < 1e-4
 
 
-@pytest.mark.slow
-def test_interfaces_report_the_pressure_jump_and_meshes_are_resolved(start):
-    from kinetic_bvp.scenes.incline.exact import halving_change, interface_report
-    for reading in ("piecewise", "consistent"):
-        r = exact_interface_solution(start, reading)
-        (itf,) = interface_report(r, start.theta)
-        assert itf["nu_left"] == pytest.approx(0.49, abs=1e-10)          # the dense side sits at 0.49
-        if reading == "piecewise":
-            # nu continuous, p jumps with p/T: at e = 0.6 (p/T) is 9.92 collisional, 8.98 dense
-            assert itf["nu_right"] == pytest.approx(0.49, abs=1e-10)
-            assert 0.10 < itf["p_jump"] / itf["p_left"] < 0.11
-        else:
-            # p continuous, nu jumps down to where the collisional p/T equals the dense one at 0.49
-            assert abs(itf["p_jump"]) < 1e-10 * itf["p_left"] and itf["nu_right"] < 0.485
-        dH, dU = halving_change(r)
-        assert 0 < dH < 1e-8 and 0 < dU < 1e-8, (reading, dH, dU)       # issue 14, item 5 (a re-solve, not 0)
+def test_a_switch_that_leaves_the_flow_is_dropped_and_a_pinned_one_reported():
+    # 18 deg, hold-up 100: the smoothed start has L_20 crossing d 0.005 d below the surface; solved
+    # for, that layer shrinks past the surface, and without it L_20 < d again in the top 0.005 d: the
+    # chain switch is pinned at the surface, which the summary states
+    sol = solve_case(CASE, inclination_deg=18.0, holdup=100.0)
+    assert sol.converged, sol.message
+    assert sol.segments == [2]
+    assert [p["segments"] for p in sol.stats["topology_passes"]] == [[2, 1], [2]]
+    assert "pinned" in sol.summary()["switch"]["pinned"] and "free surface" in sol.summary()["switch"]["pinned"]
+
+
+@pytest.mark.parametrize("model", [{"branch_width": 0}, {"chain_width": 0}])
+def test_the_fit_smooths_unless_told_and_refuses_exact_interfaces_with_the_way_out(tmp_path, model):
+    from kinetic_bvp.studies import fit
+    spec = {"name": "t", "base": {"restitution": 0.6, "chain_constant": 0.5, "bumpiness": 1.0},
+            "free": {"chain_constant": {"bounds": [0.2, 1.0]}},
+            "data": {"points": [{"inclination_deg": 25, "holdup": 5, "U": 1.0, "U_sigma": 0.1}]}}
+    plain = fit.resolve_fit_spec(spec)
+    assert (plain.base["model"]["branch_width"], plain.base["model"]["chain_width"]) == (0.01, 0.02)
+    exact = fit.resolve_fit_spec(dict(spec, base=dict(spec["base"], model=model)))
+    with pytest.raises(cfg.CaseError, match="leave them out"):
+        fit.run_fit(exact, tmp_path, echo=None)

@@ -69,8 +69,11 @@ def rebuild(base, Z=None, x_end=None, H=None, theta=None, stats=None, edit=None,
     fun = MeshFunction(f.mesh.copy(), f.tau.copy(), np.array(f.Z if Z is None else Z, float, copy=True),
                        np.array(f.x_end if x_end is None else x_end, float, copy=True))
     st = _copy_stats(base.stats) if stats is None else stats
-    sol = Solution.from_mesh(base.theta.copy() if theta is None else theta, fun,
-                             base.H if H is None else H, base.solver, st)
+    args = (base.theta.copy() if theta is None else theta, fun)
+    if base.segments is None:
+        sol = Solution.from_mesh(*args, base.H if H is None else H, base.solver, st)
+    else:                  # exact interfaces (the default): the same segments
+        sol = Solution.from_segments(*args, base.ends, base.segments, base.H if H is None else H, base.solver, st)
     if edit is not None:
         edit(sol)
     if finalize:
@@ -163,7 +166,8 @@ def test_defect_alone(base):
     # the profiles of nu and T are untouched
     K1 = base.fun.K + 1
     Z = base.fun.Z.copy()
-    Z[S, 50 * K1 + 2] *= 1.0004
+    i = int(np.searchsorted(base.fun.mesh, 0.5)) - 1      # the interval at half depth (in the dense core)
+    Z[S, i * K1 + 2] *= 1.0004
     sol = rebuild(base, Z=Z)
     assert_fails(sol, ["defect"])
     # between the limit and 10x it: a limit loosened 100x would pass this solution

@@ -7,6 +7,7 @@ import pytest
 from kinetic_bvp.io import config as cfg
 from kinetic_bvp.scenes.incline import starts as gs
 from kinetic_bvp.physics import model as mdl
+import _independent as ind
 
 
 def _theta(incl, hold):
@@ -26,7 +27,7 @@ def test_scan_without_a_sign_change_zooms_on_the_upper_edge_of_the_live_range(mo
         grids.append((np.array(grid), np.array(out[0])))
         return out
     monkeypatch.setattr(gs, "shoot_from_top", spy)
-    gs.find_top_fraction(_theta(28, 20), mdl.ModelOptions(), n_steps=400, n_grid=40, rounds=2)
+    gs.find_top_fraction(_theta(28, 20), ind.smoothed_options(), n_steps=400, n_grid=40, rounds=2)
     assert len(grids) == 2
     (g0, r0), (g1, _) = grids
     live = np.where(np.isfinite(r0))[0]
@@ -38,9 +39,9 @@ def test_scan_without_a_sign_change_zooms_on_the_upper_edge_of_the_live_range(mo
 
 def test_shooting_stops_at_its_deadline():
     with pytest.raises(gs.ShootingTimeout, match="time limit"):
-        gs.find_top_fraction(_theta(22, 3), mdl.ModelOptions(), deadline=time.perf_counter() - 1.0)
+        gs.find_top_fraction(_theta(22, 3), ind.smoothed_options(), deadline=time.perf_counter() - 1.0)
 
 
 def test_shooting_guess_is_none_without_a_root(monkeypatch):
     monkeypatch.setattr(gs, "find_top_fraction", lambda *a, **k: None)
-    assert gs.shooting_guess(_theta(22, 3), mdl.ModelOptions(), np.linspace(0, 1, 5)) is None
+    assert gs.shooting_guess(_theta(22, 3), ind.smoothed_options(), np.linspace(0, 1, 5)) is None

@@ -28,7 +28,7 @@ from kinetic_bvp.io import config as cfg
 from kinetic_bvp.scenes.incline import starts as gs
 from kinetic_bvp.physics import model as mdl
 
-OPTS = mdl.ModelOptions()
+OPTS = ind.smoothed_options()   # the options the starts are built with (the smoothed start)
 
 
 def _theta(incl, hold):

@@ -53,35 +53,38 @@ def test_global_balances(thin25):
 
 
 def test_independent_reintegration_with_an_adaptive_integrator(thin25):
-    # scipy's Radau (rtol 1e-10) from the base values, in segments of the depth (integrating the
+    # scipy's Radau (rtol 1e-10) from the solution's values, in pieces of the depth (integrating the
     # whole depth in one go is ill-posed: the dense core is a saddle of the ODE), compared with
-    # the collocation polynomial at the segment ends.
-    opts = thin25.solver.options
-    theta = thin25.theta
-    rhs = inc.numpy_rhs_y(theta, opts)
+    # the collocation polynomial at the piece ends.  With exact interfaces (the default) the pieces
+    # end at the interfaces too, and each is integrated with its own segment's right-hand side
+    # (numpy, the package's rhs_y with that branch fixed): nu jumps at the branch switch.
+    from kinetic_bvp.scenes.incline.exact import branch_options
+    theta, H = thin25.theta, thin25.H
     X = np.vstack([thin25.profiles[k] for k in ("S", "u", "nu", "Q", "T", "V")])
-    H = thin25.H
-    worst = 0.0
-    edges = np.linspace(0, H, 9)
-    for a, b in zip(edges[:-1], edges[1:]):
-        x0 = inc.to_physical(thin25.fun(np.array([a / H])), opts, True)[:, 0]
-        sol = solve_ivp(lambda y, x: rhs(x[:, None])[:, 0], (a, b), x0, method="Radau", rtol=1e-10,
-                        atol=1e-12)
-        x1 = inc.to_physical(thin25.fun(np.array([b / H])), opts, True)[:, 0]
-        scale = np.maximum(np.max(np.abs(X), axis=1), 1e-2)
-        worst = max(worst, float(np.max(np.abs(sol.y[:, -1] - x1) / scale)))
+    scale = np.maximum(np.max(np.abs(X), axis=1), 1e-2)
+    worst, n_pieces = 0.0, 0
+    for f, b in thin25.pieces():
+        opts = thin25.options if b is None else branch_options(thin25.options, b)
+        rhs = inc.numpy_rhs_y(theta, opts)
+        lo, hi = f.mesh[0], f.mesh[-1]
+        edges = np.linspace(lo, hi, max(2, int(round(8 * (hi - lo))) + 1))
+        for a, c in zip(edges[:-1], edges[1:]):
+            x0 = inc.to_physical(f(np.array([a])), thin25.options, True)[:, 0]
+            sol = solve_ivp(lambda y, x: rhs(x[:, None])[:, 0], (a * H, c * H), x0, method="Radau",
+                            rtol=1e-10, atol=1e-12)
+            x1 = inc.to_physical(f.x_end[:, None] if c == hi else f(np.array([c])), thin25.options, True)[:, 0]
+            worst = max(worst, float(np.max(np.abs(sol.y[:, -1] - x1) / scale)))
+            n_pieces += 1
+    assert len(thin25.pieces()) == 3 and n_pieces >= 9      # 25 deg, hold-up 4: three segments
     assert worst < 1e-5, worst
 
 
 def test_mesh_independence_of_H_and_U(thin25, solver):
-    # the issue's criterion: relative change below 1e-4 between the mesh and one twice as fine
-    mesh = thin25.fun.mesh
-    fine = np.sort(np.concatenate([mesh, 0.5 * (mesh[1:] + mesh[:-1])]))
-    fun, H, st = solver.solve_on_mesh(thin25.theta, fine, thin25.fun, thin25.H)
-    assert st["success"]
-    fine_sol = Solution.from_mesh(thin25.theta, fun, H, solver, st)
-    assert abs(H - thin25.H) / thin25.H < 1e-4
-    assert abs(fine_sol.U - thin25.U) / thin25.U < 1e-4
+    # the issue's criterion: relative change below 1e-4 between the mesh and one twice as fine;
+    # with exact interfaces (issue 14) 1e-8: the stacked problem solved again on its halved mesh
+    from kinetic_bvp.scenes.incline.exact import halving_change
+    dH, dU = halving_change(thin25)
+    assert dH < 1e-8 and dU < 1e-8, (dH, dU)
 
 
 def test_dense_core_approaches_the_local_rheology(thin25, thick25):

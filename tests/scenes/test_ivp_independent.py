@@ -190,7 +190,11 @@ def model():
 def solved():
     """The six cases, solved (each test asserts its case converged, so that a case the
     package cannot solve fails that test rather than erroring the fixture)."""
-    return {(deg, h): solve_case(str(CONFIGS / f"fig1_{deg}deg.yaml"), holdup=h) for deg, h in CASES}
+    # the smoothed model: the independent transcription blends the switches as it does (its
+    # initial-value problems have no interfaces); the exact default is checked against it in the
+    # width -> 0 limit (tests/scenes/test_exact_switch.py)
+    return {(deg, h): solve_case(str(CONFIGS / f"fig1_{deg}deg.yaml"), holdup=h, **ind.SMOOTHED_OVERRIDES)
+            for deg, h in CASES}
 
 
 def _converged(sol, what):
@@ -300,7 +304,7 @@ THICK = (20, 40, 80)
 def thick():
     out = {}
     for deg in (22, 25):
-        solver = InclineSolver()
+        solver = InclineSolver(ind.smoothed_options())
         prev = None
         for h in THICK:
             sol = solver.solve(inc.theta_vector(deg, h, E, C, PSI), warm=prev)

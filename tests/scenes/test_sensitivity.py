@@ -15,11 +15,12 @@ from kinetic_bvp.physics.constitutive import effective_restitution
 from kinetic_bvp.studies.runner import run_file
 from kinetic_bvp.scenes.incline.solution import Solution
 from kinetic_bvp.scenes.incline.solver import InclineSolver
+import _independent as ind
 
 
 @pytest.fixture(scope="module")
 def solver():
-    return InclineSolver()
+    return InclineSolver(ind.smoothed_options())
 
 
 @pytest.fixture(scope="module")

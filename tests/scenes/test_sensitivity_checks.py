@@ -35,6 +35,7 @@ def _normal_for_effective(e_eff, beta0):
 
 
 from test_sensitivity import case25, solver  # noqa: E402,F401  (the same 25 deg, hold-up 6 case)
+import _independent as ind
 
 
 # ---------------------------------------------------------------------------
@@ -115,7 +116,7 @@ def test_velocity_segments_are_the_interval_integrals_of_u(col4):
 # the cached functions and the refusals
 # ---------------------------------------------------------------------------
 def test_functions_are_built_once_per_collocation(col4):
-    s = InclineSolver()                              # a fresh collocation object: not in the cache yet
+    s = InclineSolver(ind.smoothed_options())                              # a fresh collocation object: not in the cache yet
     col = s.collocation(3)
     t0 = time.perf_counter()
     funs = sens._functions(s, col)

@@ -26,6 +26,7 @@ from kinetic_bvp.bvp import error as bvp_error
 from kinetic_bvp.bvp import mesh as bvp_mesh
 from kinetic_bvp.bvp import newton as bvp_newton
 from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics
+import _independent as ind
 
 ROOT = Path(__file__).resolve().parents[2]
 IH = mdl.PARAMETER_NAMES.index("holdup")
@@ -37,7 +38,7 @@ def theta(incl, hold):
 
 @pytest.fixture(scope="module")
 def base_solver():
-    return InclineSolver()
+    return InclineSolver(ind.smoothed_options())
 
 
 @pytest.fixture
@@ -174,7 +175,7 @@ def test_halved_mesh_splits_every_interval():
 
 
 def test_a_fresh_solver_has_no_deadline_and_caches_its_builds():
-    s = InclineSolver(numerics=Numerics(time_limit_s=7.0))
+    s = InclineSolver(ind.smoothed_options(), numerics=Numerics(time_limit_s=7.0))
     assert s._ipopt_wall_budget() == 7.0           # no solve running: no deadline, the full limit
     assert s.build_time == 0.0
     col = s.collocation(4)
@@ -985,7 +986,7 @@ def test_anchor_uses_the_guess_with_newton_and_shooting_with_the_deadline(sv, mo
 # ---------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def small():
-    s = InclineSolver(numerics=Numerics(intervals=16))
+    s = InclineSolver(ind.smoothed_options(), numerics=Numerics(intervals=16))
     th = theta(22, 4)
     th_a, fun, H, st = s.anchor(th, 22.0, 4.0, "guess")
     assert st["success"] and fun.N == 16
@@ -1002,7 +1003,7 @@ def test_a_start_on_another_mesh_is_interpolated(small):
     f3, H3, st3 = s.solve_on_mesh(th, fun.mesh, fun, H, method="newton")
     assert st3["success"] and st3["iterations"] <= 1 and abs(H3 - H) < 1e-9 * H
     # a start of another degree on the same mesh is resampled onto the new collocation nodes
-    s2 = InclineSolver(numerics=Numerics(intervals=16, degree=2))
+    s2 = InclineSolver(ind.smoothed_options(), numerics=Numerics(intervals=16, degree=2))
     f4, H4, st4 = s2.solve_on_mesh(th, fun.mesh, fun, H, method="newton")
     assert fun.K == 3 and f4.K == 2 and st4["success"] and abs(H4 - H) < 1e-3 * H
     err, per_state = s.defect_per_interval(fun, H, th, st["x_scale"])

@@ -17,6 +17,7 @@ from kinetic_bvp.studies import envelope as env
 from kinetic_bvp.scenes.incline import problem as inc
 from kinetic_bvp.scenes.incline.solution import Solution
 from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics
+import _independent as ind
 
 SOFT_S, HARD_S = 8.0, 40.0
 PAPER = dict(restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
@@ -86,7 +87,7 @@ def test_edge_labels(results):
 
 @pytest.fixture(scope="module")
 def solver():
-    return InclineSolver(numerics=Numerics(time_limit_s=SOFT_S, method="newton"))
+    return InclineSolver(ind.smoothed_options(), numerics=Numerics(time_limit_s=SOFT_S, method="newton"))
 
 
 @pytest.mark.slow
@@ -119,7 +120,7 @@ def test_a_converged_solution_with_a_nan_is_invalid(solver):
 
 def test_ipopt_budget_follows_the_deadline_and_ends_with_the_solve():
     import time
-    s = InclineSolver(numerics=Numerics(time_limit_s=60.0))
+    s = InclineSolver(ind.smoothed_options(), numerics=Numerics(time_limit_s=60.0))
     assert s._ipopt_wall_budget() == 60.0                    # no solve running: the full limit
     for left in (50.0, 7.3, 0.5):
         s._deadline = time.perf_counter() + left
@@ -136,10 +137,10 @@ def test_unverified_solution_is_resolved_on_halved_meshes():
     # degree 2 on 12 intervals with refinement off (defect_tol 10): the first solution fails the
     # balances and the RK4 re-integration; halving the intervals twice (48) makes it pass
     th = inc.theta_vector(22.0, 5.0, 0.6, 0.5, math.pi / 3)
-    sol = InclineSolver(numerics=Numerics(intervals=12, degree=2, defect_tol=10.0)).solve(th)
+    sol = InclineSolver(ind.smoothed_options(), numerics=Numerics(intervals=12, degree=2, defect_tol=10.0)).solve(th)
     assert sol.converged and sol.fun.N == 48, sol.message
     assert [h[0] for h in sol.stats["history"]] == [12, 24, 48]
-    bad = InclineSolver(numerics=Numerics(intervals=4, degree=2, defect_tol=10.0)).solve(th)
+    bad = InclineSolver(ind.smoothed_options(), numerics=Numerics(intervals=4, degree=2, defect_tol=10.0)).solve(th)
     assert bad.outcome == "not_verified" and "reintegration" in bad.failed_checks
     assert "re-solved with every interval halved" in bad.message
 
@@ -186,7 +187,7 @@ def test_a_hung_worker_is_killed_and_replaced():
 def test_dense_core_bound_is_where_eq26_reaches_the_switch():
     from kinetic_bvp.physics import model as mdl
     from kinetic_bvp.physics import rheology as rh
-    opts = mdl.ModelOptions()
+    opts = ind.smoothed_options()
     for e, c in ((0.6, 0.5), (0.95, 1.0), (0.3, 0.2), (0.8, 0.6)):
         th = env.dense_core_max_inclination_deg(e, c, opts)
         nu = rh.solid_fraction_core(e, c, math.tan(math.radians(th)), nu_singular=opts.nu_singular,
@@ -233,4 +234,4 @@ def test_shooting_stops_at_the_deadline():
     from kinetic_bvp.physics import model as mdl
     th = inc.theta_vector(25.0, 8.7, 0.48, 0.79, 0.29)
     with pytest.raises(gs.ShootingTimeout):
-        gs.find_top_fraction(th, mdl.ModelOptions(), n_steps=2100, deadline=time.perf_counter() - 1.0)
+        gs.find_top_fraction(th, ind.smoothed_options(), n_steps=2100, deadline=time.perf_counter() - 1.0)

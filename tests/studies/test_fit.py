@@ -15,7 +15,8 @@ from kinetic_bvp.studies import fit
 from kinetic_bvp.studies.runner import solver_for
 
 TRUE = {"chain_constant": 0.42, "bumpiness": 1.25}
-BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3"}
+BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3",
+        "model": {"branch_width": 0.01, "chain_width": 0.02}}     # the fit needs the smoothed switch (docs/fit.md)
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 

@@ -29,7 +29,8 @@ from kinetic_bvp.studies.runner import solver_for
 from kinetic_bvp.scenes.incline.solution import Solution
 
 TRUE = {"chain_constant": 0.42, "bumpiness": 1.25}
-BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3"}
+BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3",
+        "model": {"branch_width": 0.01, "chain_width": 0.02}}     # the fit needs the smoothed switch (docs/fit.md)
 FREE2 = {"chain_constant": {"bounds": [0.2, 1.0]}, "bumpiness": {"bounds": [0.5, 1.5]}}
 IC = mdl.PARAMETER_NAMES.index("chain_constant")
 IP = mdl.PARAMETER_NAMES.index("bumpiness")

@@ -16,9 +16,31 @@ FD_NORMWISE_TOL = 1e-6
 FD_ENTRYWISE_TOL = 1e-4
 
 
+#: the single-mesh system of the smoothed switches (the default's exact interfaces stack segments:
+#: test_report_of_exact_interfaces_is_the_stacked_system below)
+SMOOTHED = ["model.branch_width=0.01", "model.chain_width=0.02"]
+
+
 @pytest.fixture(scope="module")
 def case():
-    return cfg.load_cases(ROOT / "configs" / "fig1_22deg.yaml", ["holdup=3"])[0]
+    return cfg.load_cases(ROOT / "configs" / "fig1_22deg.yaml", ["holdup=3"] + SMOOTHED)[0]
+
+
+def test_report_of_exact_interfaces_is_the_stacked_system():
+    # the default: at 22 deg, hold-up 3 the chain-length switch splits the dense flow in two
+    # segments, stacked into one system with H and the interface as border columns
+    case = cfg.load_cases(ROOT / "configs" / "fig1_22deg.yaml", ["holdup=3"])[0]
+    rep = jc.jacobian_report(case, at="solution", dense_limit=0)
+    sol = rep["solution"]
+    m = len(sol.segments)
+    assert m == 2 and rep["border_columns"] == ["H", "xi_1"]
+    assert rep["unknowns"] == rep["intervals"] * 4 * 6 * m + 6 * m + m == rep["structural_rank"]
+    assert rep["ad_vs_fd"]["max_rel_normwise"] < FD_NORMWISE_TOL
+    assert rep["residual_max"] <= 1e-8 and 1 < rep["condition_number"] < 1e12
+    # the interface rows sit at the interface's height
+    rows_y, _ = jc._depths(rep["_col"], rep["_mesh"], rep["_H"], sol.ends)
+    k = [i for i, lab in enumerate(rep["_col"].row_labels()) if lab[1].startswith("interface 1")]
+    assert len(k) == 7 and all(abs(rows_y[i] - sol.ends[1] * sol.H) < 1e-12 for i in k)
 
 
 @pytest.fixture(scope="module")

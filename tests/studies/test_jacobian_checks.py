@@ -35,7 +35,8 @@ from kinetic_bvp.scenes.incline.solver import graded_mesh  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 CASE_FILE = ROOT / "configs" / "fig1_22deg.yaml"
-OVERRIDES = ["holdup=3", "numerics.intervals=20"]
+OVERRIDES = ["holdup=3", "numerics.intervals=20",       # the smoothed model's single-mesh system
+             "model.branch_width=0.01", "model.chain_width=0.02"]
 EPS3 = np.finfo(float).eps ** (1.0 / 3.0)      # the documented step: eps^(1/3) max(1, |w_j|), central
 
 

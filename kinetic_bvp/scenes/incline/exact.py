@@ -1,19 +1,29 @@
-"""The incline with the branch switch at nu = nu_switch as an exact interface (issue 14; not yet
-the default, and not yet wired into InclineSolver).
+"""The incline's switches as exact interfaces (issue 14; the default, model.branch_width = 0 and
+model.chain_width = 0).
 
-:func:`exact_interface_solution` gives the generic core's piecewise solver
-(:func:`kinetic_bvp.bvp.piecewise.solve_piecewise_bvp`) the incline's two branches -- the model
-with the switch moved out of reach, dense everywhere or collisional everywhere -- and the switch
-nu - nu_switch; the base and top conditions use the model with a sharp switch (their states lie
-on one side of it).  Two readings of the interface:
+The model is piecewise smooth: at nu = nu_switch the constitutive relations change branch, and
+in the dense branch the chain-length rule of eq. (33) switches where its criterion crosses 1.
+Instead of blending them, :class:`~kinetic_bvp.scenes.incline.solver.InclineSolver` splits the
+depth into segments, each on one fixed side of every switch, and solves them together with the
+interface positions as unknowns (:mod:`kinetic_bvp.bvp.stacked`).  A segment's label
+(:data:`BRANCH_NAMES`): 0 collisional; 1 dense (with L = d when the chain rule is sharp); 2 dense
+with L = L_20.
 
-* ``piecewise``: all six solver states continuous, so p jumps with p/T (the paper's piecewise ODE);
-* ``consistent``: S, u, Q, T and V continuous and p/T too, so nu jumps; the dense side sits at
-  nu_switch.
+The interface conditions (:func:`interface_conditions`):
 
-The start is a converged (smoothed) solution of the same case; its sign changes of nu - nu_switch
-give the first topology.  ``scripts/incline_exact_switch.py`` compares the result with the
-smoothed models at decreasing widths (docs/model.md).
+* the branch switch, in the reading ``model.branch_blend``: ``consistent`` (the default) keeps
+  S, u, Q, T, V and p/T (hence p) continuous, with the dense side at nu_switch, so nu jumps:
+  the y-momentum balance (31) holds across the interface; ``piecewise`` keeps the six states
+  continuous (nu = nu_switch on both sides), so p jumps with p/T: the printed ODE (32)
+  integrated through the switch;
+* the chain switch: every state continuous and the switch zero (L_20 = d in rule max, where L
+  is continuous; the printed criterion = 1 in rule printed, where L jumps).
+
+The topology comes from the smoothed start (the model blended over numerics.homotopy_width,
+solved by the usual starts and continuation): the sign changes of the switches along it
+(:func:`node_topology`); after each solve a new crossing inside a segment, or a segment the solve
+shrinks to nothing, changes it (:meth:`InclineSolver.sharpen`).  ``scripts/exact_limit.py``
+compares the result with the smoothed models at decreasing widths (docs/model.md).
 """
 from __future__ import annotations
 
@@ -23,111 +33,207 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ...bvp.piecewise import piecewise_callable, solve_piecewise_bvp
 from ...physics import model as mdl
 from ...physics.model import ModelOptions
 from .problem import make_bvp
 
 
-def scipy_form(bvp):
-    """``f(x, y, p, theta)`` of a collocation BVP for :func:`~kinetic_bvp.bvp.solve_bvp` (CasADi scalars)."""
-    def f(x, y, p, theta):
-        X = ca.vertcat(*[y[q, 0] for q in range(bvp.n_x)])
-        out = bvp.rhs(X, ca.vertcat(*p), ca.vertcat(*theta))
-        return [out[q] for q in range(bvp.n_x)]
-    return f
+# ----------------------------------------------------------------------------------------------
+# Exact interfaces in the incline solver (the default: model.branch_width = 0)
+
+#: The label of a segment: the branch of the constitutive relations and, with the chain-length rule
+#: sharp (model.chain_width = 0), its side of that rule.  Label 1 is the dense branch with L = d
+#: when the chain rule is sharp, and the dense branch with the rule as configured otherwise.
+BRANCH_NAMES = {0: "collisional", 1: "dense", 2: "dense with chains"}
 
 
-@lru_cache(maxsize=8)
-def _branch_models(opts: ModelOptions):
-    """(forced options, BVPs) of one model: the collocational (0) and dense (1) branch everywhere
-    (the switch moved out of reach, sharp) and the sharp model for the base and top conditions.
-    Cached: a study calls this for every case of one model, and each BVP is a symbolic build."""
-    forced = {b: replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=v)
-              for b, v in ((0, 2.0), (1, -1.0))}
-    bvps = {b: make_bvp(o) for b, o in forced.items()}
-    return forced, bvps, make_bvp(replace(opts, branch_width=0.0, branch_blend="piecewise"))
+def branch_name(b: int, opts: ModelOptions) -> str:
+    """The name of a segment label under these options ('dense, L = d' with a sharp chain rule)."""
+    if b == 0:
+        return "collisional"
+    if not chain_is_sharp(opts):
+        return "dense"
+    return "dense, L = d" if b == 1 else "dense, L = L_20"
 
 
-def _phi(chi, theta, o: ModelOptions):
-    """p/T of the branch of ``o`` at the transformed volume fraction chi (numpy or CasADi)."""
-    nu = o.nu_singular * (1.0 - np.exp(-chi))
-    return mdl.material_functions(nu, 1.0 + 0.0 * nu, 0.0 * nu, float(theta[mdl.P.restitution]),
-                                  float(theta[mdl.P.chain_constant]), o).phi
+def chain_is_sharp(opts: ModelOptions) -> bool:
+    """The chain-length switch of (33) is an exact interface too (model.chain_width = 0)."""
+    return opts.chain_width == 0
 
 
-def exact_interface_solution(sol, reading: str = "piecewise", tol: float = 1e-8):
-    """The exact-interface solution from the smoothed ``sol`` (its own model options).  ``reading``:
-    "piecewise" (all six states continuous) or "consistent" (S, u, Q, T, V continuous, p/T too, so
-    nu jumps: the dense side sits at nu_switch)."""
-    opts = sol.options
-    forced, bvps, sharp = _branch_models(opts)
-    nus, nsw = opts.nu_singular, opts.nu_switch
-    theta = np.asarray(sol.theta, float)
-
-    def switch(y, p=None):
-        return nus * (1.0 - np.exp(-y[2])) - nsw
-
-    def bc(ya, yb, p, th):
-        P, TH = ca.vertcat(*p), ca.vertcat(*th)
-        a = sharp.bca(ca.vertcat(*ya), P, TH)
-        b = sharp.bcb(ca.vertcat(*yb), P, TH)
-        return [a[i] for i in range(a.numel())] + [b[i] for i in range(b.numel())]
-    jump = None
-    if reading == "consistent":
-        def dense_left(yl, yr, p, th):           # dense below, collisional above
-            cont = [yr[q] - yl[q] for q in (0, 1, 3, 4, 5)]
-            return cont + [_phi(yr[2], theta, forced[0]) - _phi(yl[2], theta, forced[1]), switch(yl)]
-
-        def dense_right(yl, yr, p, th):          # collisional below, dense above
-            cont = [yr[q] - yl[q] for q in (0, 1, 3, 4, 5)]
-            return cont + [_phi(yr[2], theta, forced[1]) - _phi(yl[2], theta, forced[0]), switch(yr)]
-        jump = {(1, 0): dense_left, (0, 1): dense_right}
-    elif reading != "piecewise":
-        raise ValueError(f"reading must be 'piecewise' or 'consistent', not {reading!r}")
-    return solve_piecewise_bvp((scipy_form(bvps[0]), scipy_form(bvps[1])), switch, bc, sol.fun.nodes(),
-                               sol.fun.node_values(), p=[sol.H], theta=theta, tol=tol, max_nodes=20000, jump=jump)
+@lru_cache(maxsize=32)
+def branch_options(opts: ModelOptions, b: int) -> ModelOptions:
+    """The options of a segment labelled ``b`` (:data:`BRANCH_NAMES`): the switch at nu_switch moved
+    out of reach (sharp) and, with a sharp chain rule, L = d (1) or L = L_20 (2) everywhere."""
+    o = replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=2.0 if b == 0 else -1.0)
+    if b and chain_is_sharp(opts):
+        o = replace(o, chain_rule="diameter" if b == 1 else "formula")
+    return o
 
 
-def depth_average_velocity(r) -> float:
-    """U = int_0^1 u dt of an exact-interface result (trapezoids on 40,000 intervals: 1e-10 here)."""
-    return _U(r.sol)
+def volume_fraction(y, opts: ModelOptions, transformed: bool):
+    """nu from the solver states (CasADi or numpy)."""
+    return opts.nu_singular * (1.0 - _exp(-y[2])) if transformed else y[2]
 
 
-def _U(sol) -> float:
-    t = np.linspace(0, 1, 40001)
-    return float(np.trapezoid(sol(t)[1], t))
+def _exp(v):
+    return ca.exp(v) if isinstance(v, (ca.SX, ca.MX)) else np.exp(v)
 
 
-def interface_report(r, theta, opts: ModelOptions | None = None) -> list:
-    """Per interface of an exact-interface result: its position y/H, and the volume fraction and the
-    pressure p = (p/T)(nu) T on either side.  In the piecewise reading p jumps by
-    (p/T)_dense(0.49) - (p/T)_dilute(0.49) times T, which the y-momentum balance cannot see; in the
-    consistent reading it is continuous.  Each entry: dict(t, nu_left, nu_right, p_left, p_right, p_jump)."""
-    opts = opts or ModelOptions()
-    forced, _, _ = _branch_models(opts)
-    out = []
-    for k, t in enumerate(r.interfaces):
-        sides = []
-        for dt, b in ((-1e-13, r.branches[k]), (1e-13, r.branches[k + 1])):
-            y = r.sol([t + dt])[:, 0]
-            nu, T = opts.nu_singular * (1.0 - np.exp(-y[2])), np.exp(y[4])
-            sides.append((float(nu), float(_phi(np.array([y[2]]), theta, forced[b])[0]) * float(T)))
-        (nl, pl), (nr, pr) = sides
-        out.append({"t": float(t), "nu_left": nl, "nu_right": nr, "p_left": pl, "p_right": pr, "p_jump": pr - pl})
-    return out
+def _dense(y, th, opts: ModelOptions, transformed: bool):
+    """Material functions of the dense branch at solver states y (CasADi or numpy)."""
+    nu = volume_fraction(y, opts, transformed)
+    T = _exp(y[4]) if transformed else y[4]
+    return mdl.material_functions(nu, T, y[0], th[mdl.P.restitution], th[mdl.P.chain_constant],
+                                  replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=-1.0))
 
 
-def halving_change(r) -> tuple:
-    """(relative change of H, of U) when the stacked problem is solved again on its final mesh with
-    every interval halved: the discretisation error of H and U, to first order."""
+def chain_switch(y, th, opts: ModelOptions, transformed: bool):
+    """The chain-length switch of (33) at solver states y: L_20 - 1 (rule max) or the printed
+    criterion - 1; L = L_20 where it is positive (:attr:`~kinetic_bvp.physics.model.MaterialState.chain`)."""
+    return _dense(y, th, opts, transformed).chain
+
+
+def interface_conditions(opts: ModelOptions, transformed: bool, labels):
+    """``interface(j, yl, yr, p, theta)`` of :func:`kinetic_bvp.bvp.stacked.stacked_bvp` between the
+    segments j and j + 1 of ``labels``.
+
+    Between a collisional and a dense segment, the branch switch in the reading ``opts.branch_blend``:
+
+    * ``piecewise``: the six solver states continuous, and nu = nu_switch there;
+    * ``consistent``: S, u, Q, T and V continuous and p/T too (hence p), and the dense side at
+      nu = nu_switch (so nu jumps to the collisional value with the same p/T).
+
+    Between the two dense segments (a sharp chain rule), the chain switch: every state continuous
+    (L enters only the dissipation, so Q' jumps with L in rule printed and is continuous in rule
+    max) and the chain switch zero.
+    """
+    nsw = opts.nu_switch
+
+    def phi(y, th, b):
+        v = volume_fraction(y, opts, transformed)
+        return mdl.material_functions(v, 1.0 + 0.0 * v, 0.0 * v, th[mdl.P.restitution], th[mdl.P.chain_constant],
+                                      branch_options(opts, b)).phi
+
+    def interface(j, yl, yr, p, th):
+        bl, br = labels[j], labels[j + 1]
+        if bl and br:
+            return [yr[q] - yl[q] for q in range(6)] + [chain_switch(yl, th, opts, transformed)]
+        if opts.branch_blend == "piecewise":
+            return [yr[q] - yl[q] for q in range(6)] + [volume_fraction(yl, opts, transformed) - nsw]
+        dense_side = yl if bl else yr
+        return ([yr[q] - yl[q] for q in (0, 1, 3, 4, 5)]
+                + [phi(yr, th, br) - phi(yl, th, bl), volume_fraction(dense_side, opts, transformed) - nsw])
+    return interface
+
+
+def node_labels(y, theta, opts: ModelOptions, transformed: bool):
+    """(label per column of the solver states y, nu - nu_switch, the chain switch)."""
+    s_nu = volume_fraction(y, opts, transformed) - opts.nu_switch
+    lab = (s_nu >= 0).astype(int)
+    s_ch = np.zeros_like(s_nu)
+    if chain_is_sharp(opts):
+        s_ch = np.asarray(chain_switch(y, theta, opts, transformed), float) + 0.0 * s_nu
+        lab = np.where(lab == 1, np.where(s_ch > 0, 2, 1), 0)
+    return lab, s_nu, s_ch
+
+
+def crossings(t, lab, s_nu, s_ch, min_gap: float = 1e-9):
+    """(labels, interfaces) from labels sampled at increasing t: the label of each segment and
+    where it changes, placed by linear interpolation of the switch that changes there; a change
+    and its return closer than ``min_gap`` make no segment."""
+    labels, ifaces = [int(lab[0])], []
+    for i in range(len(lab) - 1):
+        b = int(lab[i + 1])
+        if b != labels[-1]:
+            s = s_ch if (b and labels[-1]) else s_nu
+            a = s[i] / (s[i] - s[i + 1]) if s[i] != s[i + 1] else 0.5
+            x = float(t[i] + min(max(a, 0.0), 1.0) * (t[i + 1] - t[i]))
+            if ifaces and x - ifaces[-1] < min_gap:
+                ifaces.pop()
+                labels.pop()
+                if labels[-1] == b:
+                    continue
+            ifaces.append(x)
+            labels.append(b)
+    return tuple(labels), ifaces
+
+
+def node_topology(fun, theta, opts: ModelOptions, transformed: bool):
+    """(labels, interfaces) of a profile (a MeshFunction of solver states): :func:`crossings` of
+    the switches at its nodes."""
+    return crossings(fun.nodes(), *node_labels(fun.node_values(), theta, opts, transformed))
+
+
+def segments_topology(pieces, theta, opts: ModelOptions, transformed: bool):
+    """(labels, interfaces) read from the interior nodes of the segments of an exact-interface
+    solution (the interface nodes themselves sit on a switch): the solved topology unless a
+    segment has a new crossing inside."""
+    t = [pieces[0].mesh[:1]] + [q.nodes()[1:-1] for q in pieces] + [pieces[-1].mesh[-1:]]
+    y = [pieces[0].Z[:, :1]] + [q.node_values()[:, 1:-1] for q in pieces] + [pieces[-1].x_end[:, None]]
+    return crossings(np.concatenate(t), *node_labels(np.hstack(y), theta, opts, transformed))
+
+
+def drop_segment(labels, ifaces, j: int):
+    """(labels, interfaces) with segment j removed: its neighbours meet at its midpoint, or merge
+    if they are on the same branch."""
+    labels, ifaces = list(labels), list(ifaces)
+    m = len(labels)
+    if j == 0:
+        return tuple(labels[1:]), ifaces[1:]
+    if j == m - 1:
+        return tuple(labels[:-1]), ifaces[:-1]
+    if labels[j - 1] == labels[j + 1]:
+        return tuple(labels[:j] + labels[j + 2:]), ifaces[:j - 1] + ifaces[j + 1:]
+    mid = 0.5 * (ifaces[j - 1] + ifaces[j])
+    return tuple(labels[:j] + labels[j + 1:]), ifaces[:j - 1] + [mid] + ifaces[j + 1:]
+
+
+def topology_text(labels, ends, H, opts: ModelOptions) -> str:
+    """'dense 0-15.2 d, collisional 15.2-17.1 d'."""
+    return "; ".join(f"{branch_name(b, opts)} {ends[j] * H:.4g}-{ends[j + 1] * H:.4g} d" for j, b in enumerate(labels))
+
+
+class InterfaceProblems:
+    """The incline's stacked problems with exact interfaces: per segment topology (the branch of
+    each segment, bottom to top) a :func:`~kinetic_bvp.bvp.stacked.stacked_bvp` and its
+    :class:`~kinetic_bvp.bvp.newton.Workspace` (builds shared by every case of one solver)."""
+
+    def __init__(self, options: ModelOptions, transformed: bool, degree: int, scheme: str, policy):
+        self.options, self.transformed = options, transformed
+        self.degree, self.scheme, self.policy = degree, scheme, policy
+        self._ws: dict = {}
+
+    def branch_bvp(self, b: int):
+        return make_bvp(branch_options(self.options, b), self.transformed)
+
+    def workspace(self, labels):
+        from ...bvp.newton import Workspace
+        from ...bvp.stacked import stacked_bvp
+        labels = tuple(labels)
+        if labels not in self._ws:
+            bvp = stacked_bvp([self.branch_bvp(b) for b in labels],
+                              interface_conditions(self.options, self.transformed, labels),
+                              name="incline, " + " | ".join(branch_name(b, self.options) for b in labels))
+            self._ws[labels] = Workspace(bvp, self.degree, self.scheme, self.policy)
+        return self._ws[labels]
+
+    @property
+    def build_time_s(self) -> float:
+        return sum(w.build_time_s for w in self._ws.values())
+
+
+def halving_change(sol) -> tuple:
+    """(relative change of H, of U) when an exact-interface :class:`Solution` of the solver is solved
+    again with every interval of its stacked mesh halved (Newton from it): its discretisation error
+    in H and U, to first order."""
     from ...bvp.mesh import halved
-    gen = r.stacked.generic
-    f, p, info = gen.workspace.solve_on_mesh(gen.theta, halved(gen.fun.mesh), gen.fun, gen.p)
+    from ...bvp.stacked import unstack
+    labels, fun, p = sol.stats["stacked"][:3]
+    ws = sol.solver.interfaces.workspace(labels)
+    f2, p2, info = ws.solve_on_mesh(sol.theta, halved(fun.mesh), fun, p, method="newton")
     if not info["success"]:
         return float("inf"), float("inf")
-    H0, H1 = float(r.p[0]), float(p[0])
-    m = len(r.branches)
-    U1 = _U(piecewise_callable(f, np.concatenate([[0.0], np.asarray(p[1:m], float), [1.0]]), 6))
-    U0 = depth_average_velocity(r)
-    return abs(H1 - H0) / abs(H0), abs(U1 - U0) / abs(U0)
+    t = np.linspace(0.0, 1.0, 40001)
+    U0, U2 = (float(np.trapezoid(unstack(f, q, 6, 1)[1](t)[1], t)) for f, q in ((fun, p), (f2, p2)))
+    return abs(float(p2[0]) - sol.H) / sol.H, abs(U2 - U0) / abs(U0)

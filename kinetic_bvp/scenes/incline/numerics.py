@@ -49,5 +49,7 @@ class Numerics:
         why="a continuation step refits its mesh when the defect exceeds this times `defect_tol`")
     time_limit_s: float = key(120.0, unit="s", interval=(0.1, 86400.0, False, False),
         why="the wall-time budget of one case")
+    homotopy_width: float = key(0.01, interval=(0.0001, 0.05, False, False),
+        why="exact interfaces (model.branch_width 0) start from the model smoothed by this width (docs/numerics.md)")
     method: str = key('auto', choices=('auto', 'newton', 'ipopt'),
         why="docs/numerics.md")

@@ -64,19 +64,25 @@ def depth_integrals(col: Collocation, w, h, xs, ps, nu_singular: float, transfor
     basis = ca.DM(lagrange_basis(col.tau, 0.5 * (xg + 1.0)))          # ns x (K+1)
     wq = ca.DM(0.5 * wg).T                                             # 1 x ns
     Z = ca.reshape(w[:N * col.block], nx, N * (K + 1))
-    H = w[N * col.block + nx] * ps[0]
+    P = w[N * col.block + nx:] * ps
+    H = P[0]
+    m = nx // 6                  # segments of a stacked problem (exact interfaces), else 1
+    ends = [0.0] + [P[k] for k in range(1, m)] + [1.0]
+    hcol = ca.vec(h) if not isinstance(h, np.ndarray) else ca.DM(h)
 
     def at_quadrature(k):
         nodes = ca.reshape(Z[k, :], K + 1, N) * xs[k]                 # (K+1) x N, interval by interval
         return ca.mtimes(basis, nodes)                                 # ns x N
 
-    u = at_quadrature(1)
-    nu = at_quadrature(2)
-    if transformed:
-        nu = nu_singular * (1.0 - ca.exp(-nu))
-    hcol = ca.vec(h) if not isinstance(h, np.ndarray) else ca.DM(h)
-    U = ca.mtimes(ca.mtimes(wq, u), hcol)
-    q = H * ca.mtimes(ca.mtimes(wq, u * nu), hcol)
+    U = q = 0.0
+    for j in range(m):           # the integral over segment j is L_j times its integral over s
+        u = at_quadrature(6 * j + 1)
+        nu = at_quadrature(6 * j + 2)
+        if transformed:
+            nu = nu_singular * (1.0 - ca.exp(-nu))
+        L = ends[j + 1] - ends[j]
+        U = U + L * ca.mtimes(ca.mtimes(wq, u), hcol)
+        q = q + L * H * ca.mtimes(ca.mtimes(wq, u * nu), hcol)
     return H, U, q
 
 
@@ -115,20 +121,28 @@ def _functions(solver, col: Collocation) -> dict:
     return funs
 
 
-def mesh_jacobian(solver, fun, H: float, theta):
+def mesh_jacobian(solver, fun, H: float, theta, stacked=None):
     """(values, J, shift) for a solution ``fun`` of the collocation system on its mesh (solver states).
 
     values = (H, U, q) at the polished root w = w0 - J^-1 g; J = d(values)/d(theta), 3 x 7, by
     the implicit-function theorem (module docstring); shift = max |J^-1 g|, the change of the
-    (scaled) root.  Raises ``ValueError`` if ``fun`` is not a root of the system (the shift is not
-    small, or a value is not finite).
+    (scaled) root.  ``stacked``: (labels, fun, p) of an exact-interface solution, whose system is
+    the stacked problem of its segments (the interfaces move with theta too).  Raises
+    ``ValueError`` if ``fun`` is not a root of the system (the shift is not small, or a value is
+    not finite).
     """
-    col = solver.collocation(fun.N)
+    if stacked is not None:
+        labels, fun, p = stacked[:3]
+        col = solver.interfaces.workspace(labels).collocation(fun.N)
+    else:
+        p = np.array([H])
+        col = solver.collocation(fun.N)
     funs = _functions(solver, col)
     allv = fun.node_values()
-    xs, _ = col.scales(allv, [H], solver.workspace.policy.scale_floor)
-    ps = np.array([H])
-    w0 = col.encode(allv, [H], xs, ps)
+    xs, ps = col.scales(allv, p, solver.workspace.policy.scale_floor)
+    if stacked is None:
+        ps = np.array([H])
+    w0 = col.encode(allv, p, xs, ps)
     P = col.parameters(np.asarray(theta, float), np.diff(fun.mesh), xs, ps)
     try:
         step, vals, J, g = (np.array(v) for v in funs["F"](w0, P))
@@ -150,7 +164,9 @@ def theta_jacobian(sol):
     """
     if not sol.converged or sol.fun is None:
         raise ValueError(f"no sensitivities for a case that is not converged ({sol.outcome})")
-    return mesh_jacobian(sol.solver, sol.fun, sol.H, sol.theta)
+    if sol.segments is not None and "stacked" not in sol.stats:
+        raise ValueError("no sensitivities for an exact-interface solution read back from a file: solve it again")
+    return mesh_jacobian(sol.solver, sol.fun, sol.H, sol.theta, sol.stats.get("stacked"))
 
 
 def sensitivities(sol, case: dict | None = None) -> dict:

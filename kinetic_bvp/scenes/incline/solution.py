@@ -56,6 +56,10 @@ class Solution:
         self.solver = None
         self.options = None                 # model.ModelOptions and solver.Numerics of the solve: a
         self.numerics = None                # saved solution is read back without its solver
+        self.segments = None                # exact interfaces: the branch of each segment, bottom to top
+        self.ends = None                    # and their ends in y/H (0, interfaces, 1)
+        self.companion = None               # and the smoothed solution they were solved from
+        self._smoothed_start = None         # (its summary, for a solution read back by load())
 
     # ------------------------------------------------------------------
     @classmethod
@@ -72,6 +76,61 @@ class Solution:
         s.options, s.numerics = solver.options, solver.numerics
         s._profiles()
         return s
+
+    @classmethod
+    def from_segments(cls, theta, whole: MeshFunction, ends, labels, H: float, solver, stats: dict):
+        """An exact-interface solution: ``whole`` on [0, 1] with the interfaces ``ends[1:-1]`` as
+        mesh nodes, segment j on branch ``labels[j]`` (:mod:`kinetic_bvp.scenes.incline.exact`)."""
+        s = cls()
+        s.theta, s.fun, s.H, s.solver, s.stats = np.asarray(theta, float), whole, float(H), solver, stats
+        s.options, s.numerics = solver.options, solver.numerics
+        s.segments, s.ends = [int(b) for b in labels], np.asarray(ends, float)
+        s._profiles()
+        return s
+
+    def pieces(self) -> list:
+        """(MeshFunction, branch) of every segment (one piece, branch None, without interfaces)."""
+        if self.segments is None:
+            return [(self.fun, None)]
+        from ...bvp.stacked import split
+        return list(zip(split(self.fun, self.ends), self.segments))
+
+    def _whole_interval(self, name: str, i: int) -> int:
+        """The interval of :attr:`fun` of interval i of a row or column named ``name`` of the solve
+        (with exact interfaces, 'x-momentum (29)[j]' is segment j of the stacked problem, which runs
+        backward in odd segments: :mod:`kinetic_bvp.bvp.stacked`)."""
+        if self.segments is None or not name.endswith("]"):
+            return i
+        j = int(name.rsplit("[", 1)[1][:-1]) - 1
+        n = self.fun.N // len(self.segments)
+        return j * n + (min(i, n) if j % 2 == 0 else max(n - 1 - i, 0))
+
+    def _piece_options(self, b):
+        if b is None:
+            return self.options
+        from .exact import branch_options
+        return branch_options(self.options, b)
+
+    def interfaces(self) -> list:
+        """Per interface of an exact-interface solution: which switch, y/d, and nu, p = (p/T)(nu) T
+        and the chain length L/d below and above (p jumps in the piecewise reading, by the jump of
+        p/T times T; L is continuous at the chain switch of rule max, and jumps in rule printed)."""
+        out = []
+        pcs = self.pieces()
+        for (lo, bl), (hi, bh) in zip(pcs[:-1], pcs[1:]):
+            sides = []
+            for x, b in ((lo.x_end, bl), (hi.Z[:, 0], bh)):
+                X = inc.to_physical(x[:, None], self.options, self.numerics.transformed)
+                P = self.parameters
+                m = mdl.material_functions(X[2], X[4], X[0], P["restitution"], P["chain_constant"],
+                                           self._piece_options(b))
+                sides.append((float(X[2, 0]), float(np.asarray(m.p).ravel()[0]),
+                              float(np.asarray(m.L + 0.0 * X[2]).ravel()[0])))
+            (nl, pl, Ll), (nh, ph, Lh) = sides
+            out.append({"switch": "chain length (33)" if bl and bh else f"branch at nu = {self.options.nu_switch:g}",
+                        "y_over_d": float(hi.mesh[0] * self.H), "nu_below": nl, "nu_above": nh,
+                        "p_below": pl, "p_above": ph, "p_jump": ph - pl, "L_below": Ll, "L_above": Lh})
+        return out
 
     @property
     def parameters(self):
@@ -96,9 +155,19 @@ class Solution:
         X = inc.to_physical(self.fun.node_values(), opts, tr)
         S, u, nu, Q, T, V = X
         P = self.parameters
-        m = mdl.material_functions(nu, T, S, P["restitution"], P["chain_constant"], opts)
+        p, L = np.empty_like(nu), np.empty_like(nu)
+        if self.segments is None:
+            which, branches = np.zeros(len(t), int), [None]
+        else:
+            from ...bvp.stacked import piece_index
+            which, branches = piece_index(self.ends, t), self.segments
+        for j, b in enumerate(branches):       # each node with its own segment's branch
+            k = which == j
+            m = mdl.material_functions(nu[k], T[k], S[k], P["restitution"], P["chain_constant"],
+                                       self._piece_options(b))
+            p[k], L[k] = np.asarray(m.p), np.asarray(m.L) + 0 * nu[k]
         self.profiles = {"y_over_d": t * self.H, "u": u, "nu": nu, "T": T, "S": S,
-                         "p": np.asarray(m.p), "Q": Q, "L_over_d": np.asarray(m.L) + 0 * nu, "V": V}
+                         "p": p, "Q": Q, "L_over_d": L, "V": V}
         # depth average of the collocation polynomial of u, exact for the polynomial
         self.U = self.integrate_state(1) / self.H
         self.flow_rate = self.integrate_state(lambda X: X[1] * X[2])
@@ -162,9 +231,14 @@ class Solution:
             return
         self.converged = True
         self.outcome = Status.CONVERGED
+        where = (f"{self.fun.N} intervals" if self.segments is None else
+                 f"{len(self.segments)} segments of {self.fun.N // len(self.segments)} intervals")
         self.message = (f"converged and verified in {st.get('iterations_total', st.get('iterations'))} "
-                        f"iterations ({st.get('method')}) on {self.fun.N} intervals (defect {c.defect:.1e}, "
+                        f"iterations ({st.get('method')}) on {where} (defect {c.defect:.1e}, "
                         f"pressure balance {c.pressure_balance:.1e})")
+        if self.segments is not None:
+            self.message += (f"; exact interfaces ({self.options.branch_blend} reading), segments: "
+                             f"{st.get('segments_text', '')}")
 
     def verify(self):
         """Fill :attr:`checks` (see :class:`Checks`)."""
@@ -174,17 +248,17 @@ class Solution:
         if g is not None and col is not None:
             a = np.abs(g)
             c.nlp_residual = float(np.max(a))
-            nA = len(self.solver.bvp.bc_a_names)
-            nB = len(self.solver.bvp.bc_b_names)
+            nA = len(col.bvp.bc_a_names)
+            nB = len(col.bvp.bc_b_names)
             c.boundary_residual = float(max(np.max(a[:nA]), np.max(a[-nB:])))
             kind, name, i, j = col.row_labels()[int(np.argmax(a))]
-            y = (self.fun.mesh[min(i, self.fun.N)]) * self.H
+            y = self.fun.mesh[min(self._whole_interval(name, i), self.fun.N)] * self.H
             c.worst = f"{kind} row of '{name}' at y/d = {y:.3g} (interval {i})"
         if self.fun is None or not np.isfinite(self.H):
             return c
         xs = self.stats.get("x_scale", np.ones(6))
-        err, _ = self.solver.defect_per_interval(self.fun, self.H, self.theta, xs)
-        c.defect = float(np.max(err))
+        c.defect = max(float(np.max(self._piece_solver(b).defect_per_interval(f, self.H, self.theta, xs)[0]))
+                       for f, b in self.pieces())
         P = self.parameters
         pr = self.profiles
         th, V = P["inclination_rad"], P["holdup"]
@@ -205,10 +279,18 @@ class Solution:
         steps run in one call of a compiled CasADi function (:meth:`InclineSolver.rk4_function`;
         the check itself is the generic core's, :func:`kinetic_bvp.bvp.verify.reintegration_mismatch`).
         """
-        if substeps is None:
-            substeps = max(8, int(math.ceil(1000 / self.fun.N)))
-        return reintegration_mismatch(self.fun, self.solver.rk4_function(substeps), [self.H], self.theta,
-                                      self.solver.workspace.policy.scale_floor)
+        out = 0.0
+        floor = self.solver.workspace.policy.scale_floor
+        scale = np.maximum(np.max(np.abs(self.fun.node_values()), axis=1), floor)   # the whole depth's
+        for f, b in self.pieces():                 # an interface is not integrated across
+            n = substeps or max(8, int(math.ceil(1000 / f.N)))
+            out = max(out, reintegration_mismatch(f, self._piece_solver(b).rk4_function(n), [self.H], self.theta,
+                                                  floor, scale))
+        return out
+
+    def _piece_solver(self, b):
+        """The solver whose right-hand side holds on a segment of branch b (the solve's own if None)."""
+        return self.solver if b is None else self.solver.branch_solver(b)
 
     # ------------------------------------------------------------------
     def summary(self, case: dict | None = None) -> dict:
@@ -229,9 +311,35 @@ class Solution:
             "checks": {k: (finite_or_none(v) if isinstance(v, float) else v) for k, v in self.checks.as_dict().items()},
             "continuation_steps": st.get("continuation_steps"),
             "refinement_history": [list(h) for h in st.get("history", [])],
+            "switch": self._switch_summary(),
         }
         if case is not None:
             out["case"] = case
+        return out
+
+    def _switch_summary(self) -> dict:
+        """How the branch switch was solved: smoothed (its width) or as exact interfaces (the
+        reading, the segments and every interface)."""
+        o = self.options
+        if o is None:
+            return {}
+        if self.segments is None:
+            return {"form": "smoothed" if o.branch_width > 0 else "sharp", "width": o.branch_width,
+                    "blend": o.branch_blend}
+        from .exact import branch_name
+        out = {"form": "exact interfaces", "reading": o.branch_blend,
+               "segments": [{"branch": branch_name(b, o), "from_y_over_d": finite_or_none(self.ends[j] * self.H),
+                             "to_y_over_d": finite_or_none(self.ends[j + 1] * self.H)} for j, b in enumerate(self.segments)]}
+        if self.fun is not None and np.isfinite(self.H):
+            out["interfaces"] = self.interfaces()
+        if self.stats.get("pinned"):
+            out["pinned"] = self.stats["pinned"]
+        if self.companion is not None:
+            out["smoothed_start"] = {"width": self.companion.options.branch_width,
+                                     "H_over_d": finite_or_none(self.companion.H),
+                                     "U_over_sqrt_gd": finite_or_none(self.companion.U)}
+        elif self._smoothed_start is not None:          # read back by load()
+            out["smoothed_start"] = dict(self._smoothed_start)
         return out
 
     def profile_table(self) -> np.ndarray:
@@ -252,7 +360,9 @@ class Solution:
                 "failed_checks": list(self.failed_checks), "wall_time_s": finite_or_none(self.wall_time_s),
                 "options": dataclasses.asdict(self.options) if self.options is not None else None,
                 "numerics": dataclasses.asdict(self.numerics) if self.numerics is not None else None,
-                "stats": {k: self.stats[k] for k in SAVED_STATS if k in self.stats}}
+                "stats": {k: self.stats[k] for k in SAVED_STATS if k in self.stats},
+                "segments": self.segments, "ends": None if self.ends is None else [float(v) for v in self.ends],
+                "smoothed_start": self._switch_summary().get("smoothed_start")}
         arrays = {"meta": np.array(json.dumps(meta, default=_json_safe))}
         if self.theta is not None:
             arrays["theta"] = np.asarray(self.theta, float)
@@ -287,6 +397,9 @@ class Solution:
         s.checks = Checks(**meta["checks"])          # NaN (not computed) is kept as NaN by json
         s.failed_checks = tuple(meta["failed_checks"])
         s.wall_time_s = math.nan if meta["wall_time_s"] is None else meta["wall_time_s"]
+        if meta.get("segments") is not None:
+            s.segments, s.ends = list(meta["segments"]), np.array(meta["ends"], float)
+            s._smoothed_start = meta.get("smoothed_start")
         if fun is not None and meta["H"] is not None:
             s.fun, s.H = fun, float(meta["H"])
             s._profiles()
@@ -295,7 +408,7 @@ class Solution:
 
 SAVE_FORMAT = "kinetic_bvp.Solution/1"
 SAVED_STATS = ("iterations", "iterations_total", "continuation_steps", "history", "method", "status",
-               "success", "x_scale", "continuation_path")
+               "success", "x_scale", "continuation_path", "pinned", "segments_text", "topology_passes")
 
 
 def _json_safe(v):

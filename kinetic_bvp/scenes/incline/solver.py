@@ -89,9 +89,15 @@ class InclineSolver:
     (anchors, guesses, shooting), the policy values (``numerics``), verification and diagnosis.
     """
 
-    def __init__(self, options: mdl.ModelOptions | None = None, numerics: Numerics | None = None):
+    def __init__(self, options: mdl.ModelOptions | None = None, numerics: Numerics | None = None,
+                 exact: bool | None = None):
         self.options = options or mdl.ModelOptions()
         self.numerics = numerics or Numerics()
+        #: exact interfaces at the branch switch (model.branch_width = 0, the default): every case is
+        #: solved first with the switch smoothed by numerics.homotopy_width (:attr:`companion`, which
+        #: owns the starts, continuation and refinement), then with the switch as an exact interface
+        #: (:meth:`sharpen`, the segments of :mod:`kinetic_bvp.scenes.incline.exact`)
+        self.exact = self.options.branch_width == 0 if exact is None else bool(exact)
         self.bvp = inc.make_bvp(self.options, self.numerics.transformed)
         nm = self.numerics
         self.workspace = Workspace(self.bvp, nm.degree, nm.scheme, SolvePolicy(
@@ -99,6 +105,15 @@ class InclineSolver:
             ipopt_max_intervals=nm.ipopt_max_intervals, scale_floor=1e-2, method=nm.method,
             time_limit_s=nm.time_limit_s))
         self._rk4: dict = {}
+        if self.exact:
+            from dataclasses import replace
+            from .exact import InterfaceProblems
+            smooth = replace(self.options, branch_width=nm.homotopy_width,
+                             chain_width=self.options.chain_width or 2.0 * nm.homotopy_width)
+            self.companion = InclineSolver(smooth, nm, exact=False)
+            self.interfaces = InterfaceProblems(self.options, nm.transformed, nm.degree, nm.scheme,
+                                                self.workspace.policy)
+            self._branches: dict = {}
 
     @property
     def _deadline(self):
@@ -335,6 +350,8 @@ class InclineSolver:
         If continuation from ``warm`` fails, a cold start is tried when ``cold_fallback``.
         The wall-clock limit ``numerics.time_limit_s`` holds for this call only.
         """
+        if self.exact:
+            return self._solve_exact(theta, warm, cold_fallback)
         try:
             return self._solve(theta, warm, cold_fallback)
         finally:
@@ -446,6 +463,125 @@ class InclineSolver:
                                                    + sol.message)
         sol.wall_time_s = time.perf_counter() - t_start      # verification included
         return sol
+
+    # -- exact interfaces ------------------------------------------------------------------
+    def branch_solver(self, b: int) -> "InclineSolver":
+        """The (cached) solver of branch ``b`` everywhere: the checks of a segment on that branch."""
+        if b not in self._branches:
+            from .exact import branch_options
+            self._branches[b] = InclineSolver(branch_options(self.options, b), self.numerics, exact=False)
+        return self._branches[b]
+
+    def _solve_exact(self, theta, warm, cold_fallback) -> "Solution":
+        t_start = time.perf_counter()
+        theta = np.asarray(theta, float)
+        comp = self.companion.solve(theta, getattr(warm, "companion", None) or warm, cold_fallback)
+        if not comp.converged:
+            comp.message = (f"no smoothed start (the switch blended over numerics.homotopy_width = "
+                            f"{self.numerics.homotopy_width:g}, the start of the exact interfaces): {comp.message}")
+            return comp
+        self._deadline = time.perf_counter() + self.numerics.time_limit_s
+        try:
+            sol = self.sharpen(theta, comp)
+        finally:
+            self._deadline = None
+        sol.wall_time_s = time.perf_counter() - t_start
+        return sol
+
+    def sharpen(self, theta, comp: "Solution", max_passes: int = 3) -> "Solution":
+        """The exact-interface solution from the converged smoothed solution ``comp``.
+
+        The segments are read from the sign changes of nu - nu_switch along ``comp``; the stacked
+        problem of that topology (:class:`~kinetic_bvp.scenes.incline.exact.InterfaceProblems`) is
+        solved from it on the first graded mesh and refined on its defect like every solve; if a
+        segment then has a crossing inside, or one vanishes, the new topology is solved from the
+        last solution (up to ``max_passes`` solves).  The result is verified segment by segment.
+        """
+        from ...bvp.stacked import stack, unstack
+        from .exact import drop_segment, node_topology, segments_topology, topology_text
+        nm = self.numerics
+        labels, ifaces = node_topology(comp.fun, theta, self.options, nm.transformed)
+        profile, H0, passes, vanished, best, pinned, settled = (lambda t, j: comp.fun(t)), comp.H, [], set(), None, None, False
+        for _ in range(max_passes):
+            ws = self.interfaces.workspace(labels)
+            ws.deadline = self._deadline
+            ends = [0.0] + list(ifaces) + [1.0]
+            mesh = graded_mesh(nm.intervals, nm.grading)
+            start = stack(profile, mesh, ws.collocation(nm.intervals).tau, ends, 6)
+            fun, p, st = self._refined(ws, theta, mesh, start, np.array([H0] + list(ifaces)))
+            passes.append({"segments": [int(b) for b in labels], "interfaces": [float(v) for v in ifaces],
+                           "status": st["status"]})
+            last = st
+            if not st["success"]:
+                # a segment the solve shrank to nothing (its interfaces left [0, 1] or crossed): the
+                # switch has left the flow there; solve again without it
+                gone = np.where(np.diff(np.concatenate([[0.0], np.asarray(p[1:], float), [1.0]])) <= 0)[0]
+                if len(labels) == 1 or len(gone) == 0 or not np.all(np.isfinite(p)) or best is not None:
+                    break
+                vanished.add(tuple(labels))
+                labels, ifaces = drop_segment(labels, ifaces, int(gone[0]))
+                continue
+            pieces, whole, ends = unstack(fun, p, 6, 1)
+            best = (tuple(labels), fun, p, st, whole, ends)
+            new_labels, new_ifaces = segments_topology(pieces, theta, self.options, nm.transformed)
+            if new_labels == tuple(labels) and np.all(np.diff(ends) > 1e-9):
+                settled = True
+                break
+            if new_labels in vanished:
+                # the layer this solution's switch asks for vanishes when it is solved for: the switch
+                # is pinned at the end of the flow (the generalised solution of issue 14); a layer
+                # thinner than 1e-3 of the depth is reported, not resolved
+                edge = min([v for v in new_ifaces] + [1.0], key=lambda v: min(v, 1.0 - v))
+                thick = min(edge, 1.0 - edge)
+                if thick < 1e-3:
+                    pinned = (f"the switch sits at the {'free surface' if edge > 0.5 else 'base'}: a layer of "
+                              f"{thick * float(p[0]):.2g} d there asks for the other side of it and vanishes when "
+                              "solved for; it is not resolved (a pinned switch)")
+                    settled = True
+                break
+            labels, ifaces, H0 = new_labels, new_ifaces, float(p[0])
+            profile = (lambda w: (lambda t, j: w(t)))(whole)
+        if best is None or not settled:
+            st = dict(last, topology_passes=passes)
+            why = (f"{last['status']}; largest residual {last.get('residual', math.nan):.2e}: {last.get('worst', '')}"
+                   if best is None else f"the segment topology still changed after {len(passes)} solves")
+            sol = Solution.failure(theta, self, Status.SOLVER_FAILED, (
+                f"the smoothed solution (width {nm.homotopy_width:g}) converged, but the exact-interface "
+                f"problem from it did not ({why}); segments tried: {[q['segments'] for q in passes]}. Set "
+                "model.branch_width to a small width (0.001) to get the smoothed model, or try a warm start "
+                "from a converged neighbour."), 0.0)
+            sol.companion, sol.stats = comp, {k: v for k, v in st.items() if k != "collocation"}
+            return sol
+        labels, fun, p, st, whole, ends = best
+        st = dict(st, topology_passes=passes, continuation_steps=comp.stats.get("continuation_steps"),
+                  continuation_path=comp.stats.get("continuation_path", []), pinned=pinned)
+        st["stacked"] = (tuple(labels), fun, np.asarray(p, float), st["x_scale"], st["p_scale"])  # not saved
+        st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
+        st["segments_text"] = topology_text(labels, ends, float(p[0]), self.options)
+        sol = Solution.from_segments(theta, whole, ends, labels, float(p[0]), self, st)
+        sol.companion = comp
+        sol.finalize()
+        return sol
+
+    def _refined(self, ws, theta, mesh, start, p0):
+        """Solve a stacked problem on ``mesh`` from ``start`` and refine it on its defect (as
+        :meth:`_attempt`).  Returns (fun, p, info)."""
+        nm = self.numerics
+        fun, p, st = ws.solve_on_mesh(theta, mesh, start, p0)
+        history = [(len(mesh) - 1, st["method"], st["status"], st["iterations"])]
+        iters = st["iterations"]
+        if st["success"]:
+            def solve(new_mesh, frm, p_from, what="refine"):
+                out = ws.solve_on_mesh(theta, new_mesh, frm, p_from, method="auto")
+                history.append((len(new_mesh) - 1, out[2]["method"], out[2]["status"], out[2]["iterations"]))
+                return out
+            control = DefectControl(lambda f, pp, info: relative_defect(
+                f, lambda X: ws.rhs(X, pp, theta), info["x_scale"])[0], nm.degree + 1, nm.max_intervals)
+            out = refine((fun, p, st), control, solve, nm.defect_tol, nm.max_refinements, nm.max_intervals,
+                         self._deadline)
+            fun, p, st = out.state
+            iters = sum(h[3] for h in history)
+        return fun, p, dict(st, history=history, iterations_total=iters)
 
     def _beyond_dense_core(self, theta) -> dict | None:
         """The a-priori expectation (:func:`kinetic_bvp.scenes.incline.diagnosis.expectation`) if it rules out a
