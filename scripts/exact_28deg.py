@@ -47,6 +47,7 @@ def row(sol, family, reading):
     return {"family": family, "reading": reading, "holdup": sol.holdup, "inclination_deg": sol.inclination_deg,
             "outcome": str(sol.outcome), "H": sol.H, "U": sol.U, "nu_base": float(pr["nu"][0]),
             "base": branch_name(sol.segments[0], sol.options) if sol.segments else "smoothed",
+            "pinned_base_weight": sol.stats.get("pinned_base_weight"),
             "segments": sol.stats.get("segments_text", "")}
 
 
@@ -80,17 +81,25 @@ def main(argv=None):
     t0 = time.perf_counter()
     say = lambda r: print(r if isinstance(r, str) else  # noqa: E731
                           f"  {r['family']} {r['reading']} hold-up {r['holdup']:g}: {r['outcome']} H={r['H']:.6f} "
-                          f"U={r['U']:.6f} nu(0)={r['nu_base']:.4f} base {r['base']}; {r['segments']}", flush=True)
-    num = Numerics(time_limit_s=300.0)
+                          f"U={r['U']:.6f} nu(0)={r['nu_base']:.4f} base {r['base']}"
+                          + (f" pinned (w = {r['pinned_base_weight']:.4f})" if r.get('pinned_base_weight') is not None else "")
+                          + f"; {r['segments']}", flush=True)
+    num = Numerics(time_limit_s=60.0)
     cons = InclineSolver(mdl.ModelOptions(), num)
     out = {"families": {}, "folds": {}, "smoothed": []}
     exact10 = {}
     down, up = list(range(9, 2, -1)), list(range(11, 25))
-    starts = {"B": cons.solve(th(28.0, 10.0)), "A": cons.solve(th(28.0, 6.0))}
+    # B: the default solve; A: the same case with the mesh refined to defect_tol 1e-6, whose
+    # smoothed start lands on the other solution (docs/model.md: which one a solve reaches depends
+    # on the path); each is then followed with the default numerics
+    tight = InclineSolver(mdl.ModelOptions(), replace(num, defect_tol=1e-6))
+    starts = {"B": cons.solve(th(28.0, 10.0)), "A": tight.solve(th(28.0, 10.0))}
     for fam, s in starts.items():
         assert s.converged, s.message
         print(f"family {fam}: start at hold-up {s.holdup:g}: base {branch_name(s.segments[0], s.options)}")
     for fam, s in starts.items():
+        if fam == "A":             # on the default numerics' mesh sizes from here
+            s, _ = cons.continue_exact(s, s.theta)
         h0 = int(round(s.holdup))
         rows_d, fold_d = follow_family(cons, s, [h for h in range(h0 - 1, 2, -1)], fam, "consistent", say, exact10)
         rows_u, fold_u = follow_family(cons, s, [h for h in range(h0 + 1, 25)], fam, "consistent", say, exact10)

@@ -47,14 +47,17 @@ def segment_ends(p, n_p: int, m: int) -> list:
     return [0.0] + [p[n_p + k] for k in range(m - 1)] + [1.0]
 
 
-def stacked_bvp(branches: Sequence[BVP], interface: Callable, name: str = "stacked") -> BVP:
+def stacked_bvp(branches: Sequence[BVP], interface: Callable, name: str = "stacked", base: tuple | None = None) -> BVP:
     """The stacked BVP of segments with the fixed branches ``branches`` (bottom to top; all with
     the same n_x, n_p, n_theta).
 
     ``interface(j, yl, yr, p, theta)`` -> n + 1 conditions at the interface between segments j and
     j + 1 (yl the end of j, yr the start of j + 1, p the problem's own unknowns): its matching
     conditions (continuity yr - yl by default, or jump conditions) and the switch condition.
-    The base conditions are segment 0's ``bc_a``, the top conditions the last segment's ``bc_b``.
+    The base conditions are segment 0's ``bc_a``, the top conditions the last segment's ``bc_b``;
+    ``base = (k, bc, names)`` replaces the base conditions by ``bc(y0, p, q, theta)``, with k more
+    unknown parameters q in [0, 1] (after the interfaces) and k more conditions (a generalised
+    base condition, for example a base pinned at a switch with its branch weight unknown).
     """
     m = len(branches)
     b0 = branches[0]
@@ -74,10 +77,14 @@ def stacked_bvp(branches: Sequence[BVP], interface: Callable, name: str = "stack
             rows.append((L if forward(j) else -L) * b.rhs(seg(x, j), p, th))
         return ca.vertcat(*rows)
 
+    k_extra = base[0] if base else 0
+
     def conds(x, P, th, at_start: bool):
         p = P[:n_p]
         out = []
-        if at_start:
+        if at_start and base:
+            out.append(ca.vertcat(*base[1](seg(x, 0), p, P[n_p + m - 1:n_p + m - 1 + k_extra], th)))
+        elif at_start:
             out.append(branches[0].bca(seg(x, 0), p, th))
         for j in range(m - 1):
             if forward(j) != at_start:           # the interface after j sits at this end
@@ -88,7 +95,7 @@ def stacked_bvp(branches: Sequence[BVP], interface: Callable, name: str = "stack
         return [out[i] for i in range(out.numel())]
 
     def names(kind_a: bool):
-        out = list(b0.bc_a_names) if kind_a else []
+        out = (list(base[2]) if base else list(b0.bc_a_names)) if kind_a else []
         for j in range(m - 1):
             if forward(j) != kind_a:
                 out += [f"interface {j + 1}: {c}" for c in _interface_names(n, b0.x_names)]
@@ -100,13 +107,13 @@ def stacked_bvp(branches: Sequence[BVP], interface: Callable, name: str = "stack
     ubx = list(b0.ubx) if b0.ubx is not None else [np.inf] * n
     lbp = list(b0.lbp) if b0.lbp is not None else [-np.inf] * n_p
     ubp = list(b0.ubp) if b0.ubp is not None else [np.inf] * n_p
-    return BVP(n_x=n * m, n_p=n_p + m - 1, n_theta=n_th, f=f,
+    return BVP(n_x=n * m, n_p=n_p + m - 1 + k_extra, n_theta=n_th, f=f,
                bc_a=lambda x, P, th: conds(x, P, th, True), bc_b=lambda x, P, th: conds(x, P, th, False),
                x_names=[f"{q}[{j + 1}]" for j in range(m) for q in b0.x_names],
-               p_names=list(b0.p_names) + [f"xi_{k + 1}" for k in range(m - 1)],
+               p_names=list(b0.p_names) + [f"xi_{k + 1}" for k in range(m - 1)] + [f"q_{k + 1}" for k in range(k_extra)],
                eq_names=[f"{q}[{j + 1}]" for j in range(m) for q in b0.eq_names],
                bc_a_names=names(True), bc_b_names=names(False),
-               lbx=lbx * m, ubx=ubx * m, lbp=lbp + [0.0] * (m - 1), ubp=ubp + [1.0] * (m - 1), name=name)
+               lbx=lbx * m, ubx=ubx * m, lbp=lbp + [0.0] * (m - 1 + k_extra), ubp=ubp + [1.0] * (m - 1 + k_extra), name=name)
 
 
 def _interface_names(n, x_names):

@@ -125,11 +125,14 @@ class MaterialState:
     B: object
 
 
-def material_functions(nu, T, S, e, c, opts: ModelOptions) -> MaterialState:
+def material_functions(nu, T, S, e, c, opts: ModelOptions, weight=None) -> MaterialState:
     """Blend of the two branches' constitutive relations at (nu, T, S); d = g = rho_s = 1."""
     rho = nu
-    s = bk.smooth_step(nu - opts.nu_switch, opts.branch_width)
-    ds = bk.smooth_step_derivative(nu - opts.nu_switch, opts.branch_width)
+    if weight is None:
+        s = bk.smooth_step(nu - opts.nu_switch, opts.branch_width)
+        ds = bk.smooth_step_derivative(nu - opts.nu_switch, opts.branch_width)
+    else:            # a given weight of the dense branch (a base pinned at the switch, issue 14)
+        s, ds = weight + 0.0 * nu, 0.0 * nu
 
     # collisional branch, eqs (2)-(11)
     Gd = ct.radial_G_carnahan_starling(nu)
@@ -242,12 +245,14 @@ def rhs_y(x, theta, opts: ModelOptions):
     return [dS, du, dnu, dQ, dT, dV], m
 
 
-def base_residuals(x, theta, opts: ModelOptions):
-    """Residuals of the base conditions: slip (36)-(37), energy (38), V(0) = 0."""
+def base_residuals(x, theta, opts: ModelOptions, weight=None, material=None):
+    """Residuals of the base conditions: slip (36)-(37), energy (38), V(0) = 0.  ``weight``: the
+    material functions blended with this weight of the dense branch (a base pinned at the switch);
+    ``material``: the material functions to use (their p, J, F, B), for example such a blend."""
     S, u, nu, Q, T, V = (x[i] for i in range(6))
     P = unpack_parameters(theta)
     e, c, psi = P["restitution"], P["chain_constant"], P["bumpiness"]
-    m = material_functions(nu, T, S, e, c, opts)
+    m = material if material is not None else material_functions(nu, T, S, e, c, opts, weight)
     f = bc.base_slip_coefficient(m.J, m.F, m.B, psi)
     D = bc.base_dissipation(m.p, T, e, psi)
     return [bc.base_slip_residual(u, T, S, m.p, f),

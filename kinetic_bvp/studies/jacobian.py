@@ -86,8 +86,8 @@ def _state_at_solution(solver, theta, sol=None):
     if sol.fun is None:
         raise RuntimeError(f"the case did not solve ({sol.outcome}): {sol.message}")
     if sol.segments is not None:                  # the stacked problem of the exact interfaces
-        labels, fun, p, xs, ps = sol.stats["stacked"]
-        col = solver.interfaces.workspace(labels).collocation(fun.N)
+        labels, fun, p, xs, ps, pin = sol.stats["stacked"]
+        col = solver.interfaces.workspace(labels, pin).collocation(fun.N)
         w = col.encode(fun.node_values(), p, xs, ps)
         P = col.parameters(sol.theta, np.diff(fun.mesh), xs, ps)
         note = (f"converged solution ({sol.outcome}) with exact interfaces: {len(labels)} segments stacked "

@@ -113,3 +113,44 @@ def test_the_fit_smooths_unless_told_and_refuses_exact_interfaces_with_the_way_o
     exact = fit.resolve_fit_spec(dict(spec, base=dict(spec["base"], model=model)))
     with pytest.raises(cfg.CaseError, match="leave them out"):
         fit.run_fit(exact, tmp_path, echo=None)
+
+
+def test_continuation_in_the_exact_model_agrees_with_solves_and_follows_a_vanishing_layer(exact):
+    # InclineSolver.continue_exact follows the stacked problem itself: to hold-up 4 it agrees with a
+    # fresh solve (smoothed start, then sharpened) to 1e-10; to 22 deg the collisional top layer
+    # vanishes on the way (at 22 deg nu >= 0.49 to the surface) and the path goes on without it
+    from kinetic_bvp.scenes.incline.problem import theta_vector
+    import math
+    s = exact.solver
+    th4 = theta_vector(25, 4, 0.6, 0.5, math.pi / 3)
+    b, walk = s.continue_exact(exact, th4)
+    c = s.solve(th4)
+    assert b.converged and walk.ok and b.segments == c.segments == [2, 1, 0]
+    assert abs(b.H / c.H - 1) < 1e-10 and abs(b.U / c.U - 1) < 1e-10
+    th22 = theta_vector(22, 10, 0.6, 0.5, math.pi / 3)
+    d, walk = s.continue_exact(exact, th22)
+    assert d is not None and d.converged and d.segments == [2, 1], walk.status
+    assert abs(d.H / s.solve(th22).H - 1) < 1e-10
+
+
+def test_a_base_on_the_switch_is_solved_as_a_pinned_base():
+    # 28 deg, hold-up 5: the smoothed start's base sits inside the blend (nu(0) within 0.02 of 0.49);
+    # the exact problem has no classical solution on that family (a dense base would need
+    # nu(0) < 0.49), and the generalised one has nu(0) = 0.49 with the base conditions on the blend
+    # weight w of the dense branch, an unknown in [0, 1]: measured w = 0.8659, H = 9.360682
+    sol = solve_case("configs/fig1_28deg.yaml", holdup=5)
+    assert sol.converged, sol.message
+    assert sol.profiles["nu"][0] == pytest.approx(0.49, abs=1e-12)
+    w = sol.stats["pinned_base_weight"]
+    assert 0.8 < w < 0.95
+    sw = sol.summary()["switch"]
+    assert sw["pinned_base"]["dense_weight"] == w and sw["segments"][0]["branch"] == "dense, L = d"
+    # it is the continuation of the dense-base family: followed down from hold-up 7 in the exact
+    # model, the base reaches the switch near hold-up 6 and stays pinned, its weight falling
+    B7 = solve_case("configs/fig1_28deg.yaml", holdup=7)
+    assert B7.stats.get("pinned_base_weight") is None and B7.profiles["nu"][0] > 0.4925
+    b5, walk = B7.solver.continue_exact(B7, sol.theta)
+    assert b5.converged and abs(b5.H / sol.H - 1) < 1e-9 and abs(b5.stats["pinned_base_weight"] - w) < 1e-8
+    # the halving check holds on the pinned problem too
+    dH, dU = halving_change(sol)
+    assert dH < 1e-8 and dU < 1e-8

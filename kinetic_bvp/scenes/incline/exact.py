@@ -127,6 +127,54 @@ def interface_conditions(opts: ModelOptions, transformed: bool, labels):
     return interface
 
 
+def pinned_base_conditions(opts: ModelOptions, transformed: bool):
+    """(k, ``bc(y0, p, q, theta)``) of a base pinned at the branch switch: nu(0) = nu_switch, and the
+    base conditions (36)-(38) on the material functions blended by an unknown weight q[0] in [0, 1]
+    of the dense branch.  This is the limit of the smoothed problems whose base stays inside the
+    blend as its width goes to 0 (the classical problem has no solution there: a dense base would
+    need nu(0) < nu_switch, a collisional base layer a negative thickness).
+
+    In the piecewise reading the blend is the one at nu_switch (nu continuous, p jumping with
+    the weight).  In the consistent reading p is continuous: the collisional side is taken at its
+    consistent partner nu_c (an unknown q[1], with (p/T)_collisional(nu_c) = (p/T)_dense(nu_switch)),
+    so the weight 1 is a dense base at nu_switch and the weight 0 the limit of a vanishing
+    collisional base layer, and p(0) is the dense side's for every weight.  k: the number of
+    unknowns q (1 or 2)."""
+    sharp = replace(opts, branch_width=0.0, branch_blend="piecewise")
+    nus, nsw = opts.nu_singular, opts.nu_switch
+    consistent = opts.branch_blend == "consistent"
+
+    def bc(y, p, q, th):
+        x = [y[0], y[1], nus * (1.0 - _exp(-y[2])) if transformed else y[2], y[3],
+             _exp(y[4]) if transformed else y[4], y[5]]
+        if not consistent:
+            return list(mdl.base_residuals(x, th, sharp, weight=q[0])) + [x[2] - nsw]
+        S, T, w, nu_c = x[0], x[4], q[0], q[1]
+        e, c = th[mdl.P.restitution], th[mdl.P.chain_constant]
+        md = mdl.material_functions(x[2], T, S, e, c, branch_options(opts, 1))
+        mc = mdl.material_functions(nu_c, T, S, e, c, branch_options(opts, 0))
+        mix = mdl.MaterialState(**{k: getattr(mc, k) + w * (getattr(md, k) - getattr(mc, k))
+                                   for k in mdl.MaterialState.__dataclass_fields__})
+        mix.p = md.p
+        return (list(mdl.base_residuals(x, th, sharp, material=mix)) + [x[2] - nsw, mc.phi - md.phi])
+    return (2 if consistent else 1), bc
+
+
+def consistent_partner(theta, opts: ModelOptions) -> float:
+    """nu_c < nu_switch with (p/T)_collisional(nu_c) = (p/T)_dense(nu_switch): where the consistent
+    reading's nu jumps to (0.4783 at e = 0.6).  Bisection on [0.3, nu_switch] (the collisional p/T
+    increases with nu there)."""
+    e, c = float(theta[mdl.P.restitution]), float(theta[mdl.P.chain_constant])
+
+    def phi(nu, b):
+        return float(mdl.material_functions(nu, 1.0, 0.0, e, c, branch_options(opts, b)).phi)
+    target, lo, hi = phi(opts.nu_switch, 1), 0.3 * opts.nu_switch, opts.nu_switch
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if phi(mid, 0) < target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def node_labels(y, theta, opts: ModelOptions, transformed: bool):
     """(label per column of the solver states y, nu - nu_switch, the chain switch)."""
     s_nu = volume_fraction(y, opts, transformed) - opts.nu_switch
@@ -165,12 +213,13 @@ def node_topology(fun, theta, opts: ModelOptions, transformed: bool):
     return crossings(fun.nodes(), *node_labels(fun.node_values(), theta, opts, transformed))
 
 
-def segments_topology(pieces, theta, opts: ModelOptions, transformed: bool):
+def segments_topology(pieces, theta, opts: ModelOptions, transformed: bool, skip_base: bool = False):
     """(labels, interfaces) read from the interior nodes of the segments of an exact-interface
     solution (the interface nodes themselves sit on a switch): the solved topology unless a
     segment has a new crossing inside."""
-    t = [pieces[0].mesh[:1]] + [q.nodes()[1:-1] for q in pieces] + [pieces[-1].mesh[-1:]]
-    y = [pieces[0].Z[:, :1]] + [q.node_values()[:, 1:-1] for q in pieces] + [pieces[-1].x_end[:, None]]
+    k = 0 if skip_base else 1                 # a base pinned at the switch sits on it: not read
+    t = [pieces[0].mesh[:k]] + [q.nodes()[1:-1] for q in pieces] + [pieces[-1].mesh[-1:]]
+    y = [pieces[0].Z[:, :k]] + [q.node_values()[:, 1:-1] for q in pieces] + [pieces[-1].x_end[:, None]]
     return crossings(np.concatenate(t), *node_labels(np.hstack(y), theta, opts, transformed))
 
 
@@ -207,16 +256,30 @@ class InterfaceProblems:
     def branch_bvp(self, b: int):
         return make_bvp(branch_options(self.options, b), self.transformed)
 
-    def workspace(self, labels):
+    def workspace(self, labels, pinned: bool = False):
+        """The stacked problem of ``labels``; ``pinned``: its base pinned at the branch switch
+        (:func:`pinned_base_conditions`; the weight is the last unknown parameter)."""
         from ...bvp.newton import Workspace
         from ...bvp.stacked import stacked_bvp
-        labels = tuple(labels)
-        if labels not in self._ws:
+        key = (tuple(labels), bool(pinned))
+        if key not in self._ws:
+            base = None
+            if pinned:
+                k, bc = pinned_base_conditions(self.options, self.transformed)
+                base = (k, bc, tuple(mdl.BASE_CONDITIONS) + ("base pinned at the switch",
+                                                             "consistent partner of the switch")[:k])
             bvp = stacked_bvp([self.branch_bvp(b) for b in labels],
                               interface_conditions(self.options, self.transformed, labels),
-                              name="incline, " + " | ".join(branch_name(b, self.options) for b in labels))
-            self._ws[labels] = Workspace(bvp, self.degree, self.scheme, self.policy)
-        return self._ws[labels]
+                              name="incline, " + " | ".join(branch_name(b, self.options) for b in labels)
+                              + (" (base pinned)" if pinned else ""), base=base)
+            self._ws[key] = Workspace(bvp, self.degree, self.scheme, self.policy)
+        return self._ws[key]
+
+    def pinned_unknowns(self, weight: float, theta) -> list:
+        """Start values of the unknowns of a pinned base (:func:`pinned_base_conditions`)."""
+        if self.options.branch_blend != "consistent":
+            return [weight]
+        return [weight, consistent_partner(theta, self.options)]
 
     @property
     def build_time_s(self) -> float:
@@ -230,7 +293,7 @@ def halving_change(sol) -> tuple:
     from ...bvp.mesh import halved
     from ...bvp.stacked import unstack
     labels, fun, p = sol.stats["stacked"][:3]
-    ws = sol.solver.interfaces.workspace(labels)
+    ws = sol.solver.interfaces.workspace(labels, sol.stats["stacked"][5])
     f2, p2, info = ws.solve_on_mesh(sol.theta, halved(fun.mesh), fun, p, method="newton")
     if not info["success"]:
         return float("inf"), float("inf")

@@ -133,7 +133,7 @@ def mesh_jacobian(solver, fun, H: float, theta, stacked=None):
     """
     if stacked is not None:
         labels, fun, p = stacked[:3]
-        col = solver.interfaces.workspace(labels).collocation(fun.N)
+        col = solver.interfaces.workspace(labels, stacked[5]).collocation(fun.N)
     else:
         p = np.array([H])
         col = solver.collocation(fun.N)

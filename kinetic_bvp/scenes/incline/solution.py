@@ -334,6 +334,11 @@ class Solution:
             out["interfaces"] = self.interfaces()
         if self.stats.get("pinned"):
             out["pinned"] = self.stats["pinned"]
+        if self.stats.get("pinned_base_weight") is not None:
+            out["pinned_base"] = {"nu": o.nu_switch, "dense_weight": self.stats["pinned_base_weight"],
+                                  "meaning": "the base sits on the switch; its conditions use the material "
+                                             "functions blended with this weight of the dense branch (the limit "
+                                             "of the smoothed problems as the width goes to 0)"}
         if self.companion is not None:
             out["smoothed_start"] = {"width": self.companion.options.branch_width,
                                      "H_over_d": finite_or_none(self.companion.H),
@@ -408,7 +413,8 @@ class Solution:
 
 SAVE_FORMAT = "kinetic_bvp.Solution/1"
 SAVED_STATS = ("iterations", "iterations_total", "continuation_steps", "history", "method", "status",
-               "success", "x_scale", "continuation_path", "pinned", "segments_text", "topology_passes")
+               "success", "x_scale", "continuation_path", "pinned", "segments_text", "topology_passes",
+               "pinned_base_weight")
 
 
 def _json_safe(v):

@@ -502,35 +502,56 @@ class InclineSolver:
         nm = self.numerics
         labels, ifaces = node_topology(comp.fun, theta, self.options, nm.transformed)
         profile, H0, passes, vanished, best, pinned, settled = (lambda t, j: comp.fun(t)), comp.H, [], set(), None, None, False
-        for _ in range(max_passes):
-            ws = self.interfaces.workspace(labels)
+        pin = False                # the base pinned at the branch switch (its weight the last unknown)
+        classic = (labels, ifaces)
+        hw = self.companion.options.branch_width
+        if abs(float(comp.profiles["nu"][0]) - self.options.nu_switch) < 2.0 * hw and any(labels):
+            # the smoothed base sits inside the blend: as the width goes to 0 it tends to a base pinned
+            # at the switch; that is tried first, the classical topology if it fails
+            pin = True
+            if labels[0] == 0:
+                labels, ifaces = drop_segment(labels, ifaces, 0)
+        tried_pin_first = pin
+        for _ in range(max_passes + 2):
+            ws = self.interfaces.workspace(labels, pin)
             ws.deadline = self._deadline
             ends = [0.0] + list(ifaces) + [1.0]
             mesh = graded_mesh(nm.intervals, nm.grading)
             start = stack(profile, mesh, ws.collocation(nm.intervals).tau, ends, 6)
-            fun, p, st = self._refined(ws, theta, mesh, start, np.array([H0] + list(ifaces)))
+            p0 = np.array([H0] + list(ifaces) + (self.interfaces.pinned_unknowns(0.5, theta) if pin else []))
+            # the pinned try that comes first is Newton's alone: where it fails the classical reading follows
+            fun, p, st = self._refined(ws, theta, mesh, start, p0, "newton" if tried_pin_first else "auto")
             passes.append({"segments": [int(b) for b in labels], "interfaces": [float(v) for v in ifaces],
-                           "status": st["status"]})
+                           "pinned_base": pin, "status": st["status"]})
             last = st
+            m = len(labels)
             if not st["success"]:
                 # a segment the solve shrank to nothing (its interfaces left [0, 1] or crossed): the
-                # switch has left the flow there; solve again without it
-                gone = np.where(np.diff(np.concatenate([[0.0], np.asarray(p[1:], float), [1.0]])) <= 0)[0]
-                if len(labels) == 1 or len(gone) == 0 or not np.all(np.isfinite(p)) or best is not None:
+                # switch has left the flow there; solve again without it.  A collisional base layer
+                # that vanishes leaves the base pinned at the switch (exact.pinned_base_conditions)
+                gone = np.where(np.diff(np.concatenate([[0.0], np.asarray(p[1:m], float), [1.0]])) <= 0)[0]
+                if pin and tried_pin_first and best is None:
+                    pin, tried_pin_first = False, False          # no pinned solution: the classical reading
+                    labels, ifaces = classic
+                    continue
+                if pin or m == 1 or len(gone) == 0 or not np.all(np.isfinite(p)) or best is not None:
                     break
                 vanished.add(tuple(labels))
+                pin = int(gone[0]) == 0 and labels[0] == 0
                 labels, ifaces = drop_segment(labels, ifaces, int(gone[0]))
                 continue
             pieces, whole, ends = unstack(fun, p, 6, 1)
-            best = (tuple(labels), fun, p, st, whole, ends)
-            new_labels, new_ifaces = segments_topology(pieces, theta, self.options, nm.transformed)
+            best = (tuple(labels), fun, p, st, whole, ends, pin)
+            new_labels, new_ifaces = segments_topology(pieces, theta, self.options, nm.transformed, skip_base=pin)
             if new_labels == tuple(labels) and np.all(np.diff(ends) > 1e-9):
                 settled = True
                 break
+            if pin:
+                break
             if new_labels in vanished:
                 # the layer this solution's switch asks for vanishes when it is solved for: the switch
-                # is pinned at the end of the flow (the generalised solution of issue 14); a layer
-                # thinner than 1e-3 of the depth is reported, not resolved
+                # is pinned at the end of the flow; a layer thinner than 1e-3 of the depth is reported,
+                # not resolved
                 edge = min([v for v in new_ifaces] + [1.0], key=lambda v: min(v, 1.0 - v))
                 thick = min(edge, 1.0 - edge)
                 if thick < 1e-3:
@@ -552,10 +573,11 @@ class InclineSolver:
                 "from a converged neighbour."), 0.0)
             sol.companion, sol.stats = comp, {k: v for k, v in st.items() if k != "collocation"}
             return sol
-        labels, fun, p, st, whole, ends = best
+        labels, fun, p, st, whole, ends, pin = best
         st = dict(st, topology_passes=passes, continuation_steps=comp.stats.get("continuation_steps"),
-                  continuation_path=comp.stats.get("continuation_path", []), pinned=pinned)
-        st["stacked"] = (tuple(labels), fun, np.asarray(p, float), st["x_scale"], st["p_scale"])  # not saved
+                  continuation_path=comp.stats.get("continuation_path", []), pinned=pinned,
+                  pinned_base_weight=float(p[len(labels)]) if pin else None)
+        st["stacked"] = (tuple(labels), fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin)  # not saved
         st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
         st["segments_text"] = topology_text(labels, ends, float(p[0]), self.options)
         sol = Solution.from_segments(theta, whole, ends, labels, float(p[0]), self, st)
@@ -563,11 +585,107 @@ class InclineSolver:
         sol.finalize()
         return sol
 
-    def _refined(self, ws, theta, mesh, start, p0):
+    def continue_exact(self, sol: "Solution", theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096):
+        """Follow an exact-interface solution from sol.theta to theta_to in the exact model itself
+        (the stacked problem of its segments; natural-parameter continuation with the tangent
+        predictor, Newton corrector and mesh refit of :meth:`continuation`).  After each step the
+        segments are read again (:func:`~kinetic_bvp.scenes.incline.exact.segments_topology`); a
+        changed topology is solved at that point from the current solution (a layer appearing or
+        vanishing on the way).  Returns (Solution or None, PathResult): None where the path
+        stopped, e.g. at a fold of the family (the step fell below ``min_step``)."""
+        from ...bvp.stacked import stack, unstack
+        from .exact import drop_segment, segments_topology, topology_text
+        nm = self.numerics
+        path = incline_path(sol.theta, theta_to)
+        labels, fun0, p0 = sol.stats["stacked"][:3]
+        pin0 = sol.stats["stacked"][5]
+
+        def topo(fun, p, theta, pin=False):
+            pieces, whole, ends = unstack(fun, p, 6, 1)
+            return segments_topology(pieces, theta, self.options, nm.transformed, skip_base=pin), whole, ends
+
+        def step(state, s0, s1, ds):
+            fun, p, info = state
+            lab, pin = info["labels"], info["pin"]
+            ws = self.interfaces.workspace(lab, pin)
+            start, pg = tangent_predictor(ws, fun, p, path(s0), path(s1))
+            f2, p2, st = ws.solve_on_mesh(path(s1), fun.mesh, start, pg, method="newton")
+            st = dict(st, labels=lab, pin=pin)
+            _, whole0, ends0 = topo(fun, p, path(s0), pin)
+
+            def resolve(new, ifaces, new_pin, weight=0.5):
+                """Solve the topology ``new`` at s1 from the current solution (a layer or a pinned
+                base appearing or vanishing on the way)."""
+                ws2 = self.interfaces.workspace(new, new_pin)
+                e2 = [0.0] + list(ifaces) + [1.0]
+                start2 = stack(lambda t, j: whole0(t), fun.mesh, ws2.collocation(fun.N).tau, e2, 6)
+                q0 = np.array([pg[0]] + list(ifaces)
+                              + (self.interfaces.pinned_unknowns(weight, path(s1)) if new_pin else []))
+                f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "auto")
+                return f3, p3, dict(st3, labels=tuple(new), pin=new_pin)
+
+            m = len(lab)
+            pa = np.asarray(p, float)
+
+            def ordered(q):
+                return bool(np.all(np.diff(np.concatenate([[0.0], np.asarray(q, float)[1:m], [1.0]])) > 0))
+            if not st["success"] or not ordered(p2):
+                lengths = np.diff(np.concatenate([[0.0], np.asarray(pg, float)[1:m], [1.0]]))
+                gone = int(np.argmin(lengths))
+                if m > 1 and lengths[gone] < 1e-3:
+                    # the predictor shrinks a thin segment to (nearly) nothing: drop it; a collisional
+                    # base layer that vanishes leaves the base pinned at the switch (weight 0 there)
+                    new, ifaces = drop_segment(lab, list(pa[1:m]), gone)
+                    new_pin = pin or (gone == 0 and lab[0] == 0)
+                    return resolve(new, ifaces, new_pin, float(pa[m]) if pin else 0.0)
+                if pin:              # the weight leaves [0, 1]
+                    if pg[m] < 0.5:      # at the collisional end: a collisional base layer appears
+                        return resolve((0,) + tuple(lab), [1e-4] + list(pa[1:m]), False)
+                    return resolve(lab, list(pa[1:m]), False)       # at the dense end: the base unpins
+                return f2, p2, dict(st, success=False)
+            (new, ifaces), whole, ends = topo(f2, p2, path(s1), pin)
+            if new != tuple(lab):            # a layer appeared or vanished: solve the new topology here
+                if not pin and new == (0,) + tuple(lab) and lab[0] != 0:
+                    # the dense base reaches the switch: first the base pinned at it (weight 1 there)
+                    out = resolve(lab, list(pa[1:m]), True, 1.0)
+                    if out[2]["success"]:
+                        return out
+                return resolve(new, ifaces, pin, float(np.asarray(p2)[m]) if pin else 0.5)
+            return f2, p2, st
+
+        def adapt(state, s):
+            fun, p, info = state
+            ws = self.interfaces.workspace(info["labels"], info["pin"])
+            th = path(s)
+
+            def newton(mesh, frm, pf):
+                f2, p2, st = ws.solve_on_mesh(th, mesh, frm, pf, method="newton")
+                return f2, p2, dict(st, labels=info["labels"], pin=info["pin"])
+            return refit(state, lambda f, pp, inf: relative_defect(f, lambda X: ws.rhs(X, pp, th), inf["x_scale"])[0],
+                         newton, nm.path_defect_factor * nm.defect_tol if s < 1.0 - 1e-12 else nm.defect_tol,
+                         nm.degree + 1, (1, 2), nm.max_intervals)
+
+        walk = follow(path, (fun0, np.asarray(p0, float), {"labels": tuple(labels), "pin": pin0}), step,
+                      StepControl(first=1.0, grow=1.6, easy_iterations=6, min_step=min_step, max_steps=max_steps),
+                      after_step=adapt)
+        if not walk.ok:
+            return None, walk
+        fun, p, st = walk.state
+        lab, pin = tuple(st["labels"]), st["pin"]
+        pieces, whole, ends = unstack(fun, p, 6, 1)
+        st = dict(st, stacked=(lab, fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin),
+                  pinned_base_weight=float(p[len(lab)]) if pin else None,
+                  segments_text=topology_text(lab, ends, float(p[0]), self.options), continuation_steps=walk.steps)
+        st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
+        out = Solution.from_segments(path(1.0), whole, ends, lab, float(p[0]), self, st)
+        out.finalize()
+        return out, walk
+
+    def _refined(self, ws, theta, mesh, start, p0, method: str = "auto"):
         """Solve a stacked problem on ``mesh`` from ``start`` and refine it on its defect (as
         :meth:`_attempt`).  Returns (fun, p, info)."""
         nm = self.numerics
-        fun, p, st = ws.solve_on_mesh(theta, mesh, start, p0)
+        fun, p, st = ws.solve_on_mesh(theta, mesh, start, p0, method)
         history = [(len(mesh) - 1, st["method"], st["status"], st["iterations"])]
         iters = st["iterations"]
         if st["success"]:
