@@ -38,7 +38,9 @@ def main(argv=None):
             rows.append({"inclination_deg": deg, "holdup": e.holdup, "H_smoothed": s.H, "H_exact": e.H,
                          "dH": (e.H - s.H) / s.H, "U_smoothed": s.U, "U_exact": e.U, "dU": (e.U - s.U) / s.U,
                          "outcomes": f"{s.outcome}/{e.outcome}", "segments": e.stats.get("segments_text", ""),
-                         "base": "collisional" if e.segments and e.segments[0] == 0 else "dense"})
+                         "base": ("collisional" if e.segments and e.segments[0] == 0 else
+                                  f"pinned (w = {e.stats['pinned_base_weight']:.4f})"
+                                  if e.stats.get("pinned_base_weight") is not None else "dense")})
     print("| inclination | hold-up | H smoothed | H exact | change | U smoothed | U exact | change | base | segments |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

@@ -495,7 +495,10 @@ class InclineSolver:
         problem of that topology (:class:`~kinetic_bvp.scenes.incline.exact.InterfaceProblems`) is
         solved from it on the first graded mesh and refined on its defect like every solve; if a
         segment then has a crossing inside, or one vanishes, the new topology is solved from the
-        last solution (up to ``max_passes`` solves).  The result is verified segment by segment.
+        last solution (up to ``max_passes`` solves).  Where the smoothed base lies within two widths
+        of the switch, the base pinned at it (:func:`~kinetic_bvp.scenes.incline.exact.pinned_base_conditions`)
+        is tried first; a collisional base layer that vanishes leaves it pinned too.  The result is
+        verified segment by segment.
         """
         from ...bvp.stacked import stack, unstack
         from .exact import drop_segment, node_topology, segments_topology, topology_text
@@ -520,7 +523,7 @@ class InclineSolver:
             start = stack(profile, mesh, ws.collocation(nm.intervals).tau, ends, 6)
             p0 = np.array([H0] + list(ifaces) + (self.interfaces.pinned_unknowns(0.5, theta) if pin else []))
             # the pinned try that comes first is Newton's alone: where it fails the classical reading follows
-            fun, p, st = self._refined(ws, theta, mesh, start, p0, "newton" if tried_pin_first else "auto")
+            fun, p, st = self._refined(ws, theta, mesh, start, p0, "newton" if tried_pin_first and best is None else "auto")
             passes.append({"segments": [int(b) for b in labels], "interfaces": [float(v) for v in ifaces],
                            "pinned_base": pin, "status": st["status"]})
             last = st
@@ -546,8 +549,8 @@ class InclineSolver:
             if new_labels == tuple(labels) and np.all(np.diff(ends) > 1e-9):
                 settled = True
                 break
-            if pin:
-                break
+            if pin and new_labels[0] == 0:
+                pin = False                  # a collisional base layer after all: the classical reading
             if new_labels in vanished:
                 # the layer this solution's switch asks for vanishes when it is solved for: the switch
                 # is pinned at the end of the flow; a layer thinner than 1e-3 of the depth is reported,
