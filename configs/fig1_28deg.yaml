@@ -4,10 +4,10 @@ name: fig1_28deg
 description: Paper's Fig. 1 and Fig. 2 case, e = 0.60, c = 0.50, psi = pi/3
 inclination_deg: 28
 # hold-up (volume of grains per unit base area) in particle diameters; each is its own case
-# At 28 deg the model has two steady solutions at each of these hold-ups; continuation along
-# hold-up on either stalls between 4.8 and 4 (consistent with a fold where they meet). Fig. 1
-# follows the one reached from the dense 22-deg flow by continuation in inclination at hold-up 10
-# (the chain's start); docs/model.md gives both.
+# At 28 deg the model has two steady solutions at each of these hold-ups, one with a dense base
+# (pinned at nu = 0.49 at hold-ups 5 and 6) and one with a collisional base layer; they meet at a
+# fold at hold-up 3.08. Fig. 1 follows the one reached from the dense 22-deg flow by continuation
+# in inclination at hold-up 10 (the chain's start); docs/model.md gives both.
 holdup: [5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24]
 restitution: 0.60        # effective e (eq. 14); e = 0.92, beta0 = 0.25 for the glass beads
 chain_constant: 0.50     # c of eq. (17)

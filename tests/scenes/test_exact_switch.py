@@ -154,3 +154,31 @@ def test_a_base_on_the_switch_is_solved_as_a_pinned_base():
     # the halving check holds on the pinned problem too
     dH, dU = halving_change(sol)
     assert dH < 1e-8 and dU < 1e-8
+
+
+@pytest.mark.slow
+def test_the_smoothed_solutions_tend_to_the_pinned_base():
+    # 28 deg, hold-up 10, the piecewise reading: continued from the exact solution at 25 deg, the
+    # base is pinned (w = 0.8925); the smoothed piecewise blends started from it tend to it at first
+    # order in w (measured gaps in H 2.2e-3, 2.1e-4, 2.1e-5 at w = 1e-2, 1e-3, 1e-4): the pinned base
+    # is the limit of the smoothed problems.  A pinned base with the wrong blend (say, the weight
+    # ignored) has no such limit.
+    import math
+    from dataclasses import replace
+    from kinetic_bvp.physics.model import ModelOptions
+    from kinetic_bvp.scenes.incline.problem import theta_vector
+    from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics
+    num = Numerics(time_limit_s=120.0)
+    pw = InclineSolver(ModelOptions(branch_blend="piecewise"), num)
+    s25 = pw.solve(theta_vector(25, 10, 0.6, 0.5, math.pi / 3))
+    p28, walk = pw.continue_exact(s25, theta_vector(28, 10, 0.6, 0.5, math.pi / 3))
+    assert p28 is not None and p28.converged, walk.status
+    w = p28.stats["pinned_base_weight"]
+    assert 0.85 < w < 0.95 and p28.profiles["nu"][0] == pytest.approx(0.49, abs=1e-12)
+    gaps = []
+    for width in (1e-3, 1e-4):
+        opts = replace(ModelOptions(), branch_blend="piecewise", branch_width=width, chain_width=2 * width)
+        sm = InclineSolver(opts, num).solve(p28.theta, warm=p28, cold_fallback=False)
+        assert sm.converged, sm.message
+        gaps.append(abs(sm.H / p28.H - 1))
+    assert gaps[0] > 5 * gaps[1] and gaps[1] < 1e-4, gaps

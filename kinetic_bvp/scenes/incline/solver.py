@@ -624,7 +624,7 @@ class InclineSolver:
                 start2 = stack(lambda t, j: whole0(t), fun.mesh, ws2.collocation(fun.N).tau, e2, 6)
                 q0 = np.array([pg[0]] + list(ifaces)
                               + (self.interfaces.pinned_unknowns(weight, path(s1)) if new_pin else []))
-                f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "auto")
+                f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "newton")
                 return f3, p3, dict(st3, labels=tuple(new), pin=new_pin)
 
             m = len(lab)
