@@ -27,11 +27,18 @@ compares the result with the smoothed models at decreasing widths (docs/model.md
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+
+from ...bvp.continuation import StepControl, follow, tangent_predictor
+from ...bvp.driver import refine, refit
+from ...bvp.error import DefectControl, relative_defect
+from ...bvp.mesh import graded_mesh
+from ...status import Status
 
 from ...physics import model as mdl
 from ...physics.model import ModelOptions
@@ -300,3 +307,225 @@ def halving_change(sol) -> tuple:
     t = np.linspace(0.0, 1.0, 40001)
     U0, U2 = (float(np.trapezoid(unstack(f, q, 6, 1)[1](t)[1], t)) for f, q in ((fun, p), (f2, p2)))
     return abs(float(p2[0]) - sol.H) / sol.H, abs(U2 - U0) / abs(U0)
+
+
+# ----------------------------------------------------------------------------------------------
+# The solve: from the smoothed start to the exact interfaces, and continuation in the exact model
+# (InclineSolver.sharpen and InclineSolver.continue_exact are these)
+
+def sharpen(solver, theta, comp, max_passes: int = 3):
+    """The exact-interface solution from the converged smoothed solution ``comp``.
+
+    The segments are read from the sign changes of nu - nu_switch along ``comp``; the stacked
+    problem of that topology (:class:`~kinetic_bvp.scenes.incline.exact.InterfaceProblems`) is
+    solved from it on the first graded mesh and refined on its defect like every solve; if a
+    segment then has a crossing inside, or one vanishes, the new topology is solved from the
+    last solution (up to ``max_passes`` solves).  Where the smoothed base lies within two widths
+    of the switch, the base pinned at it (:func:`~kinetic_bvp.scenes.incline.exact.pinned_base_conditions`)
+    is tried first; a collisional base layer that vanishes leaves it pinned too.  The result is
+    verified segment by segment.
+    """
+    from ...bvp.stacked import stack, unstack
+    from .solution import Solution
+    nm = solver.numerics
+    labels, ifaces = node_topology(comp.fun, theta, solver.options, nm.transformed)
+    profile, H0, passes, vanished, best, pinned, settled = (lambda t, j: comp.fun(t)), comp.H, [], set(), None, None, False
+    pin = False                # the base pinned at the branch switch (its weight the last unknown)
+    classic = (labels, ifaces)
+    hw = solver.companion.options.branch_width
+    if abs(float(comp.profiles["nu"][0]) - solver.options.nu_switch) < 2.0 * hw and any(labels):
+        # the smoothed base sits inside the blend: as the width goes to 0 it tends to a base pinned
+        # at the switch; that is tried first, the classical topology if it fails
+        pin = True
+        if labels[0] == 0:
+            labels, ifaces = drop_segment(labels, ifaces, 0)
+    tried_pin_first = pin
+    for _ in range(max_passes + 2):
+        ws = solver.interfaces.workspace(labels, pin)
+        ws.deadline = solver._deadline
+        ends = [0.0] + list(ifaces) + [1.0]
+        mesh = graded_mesh(nm.intervals, nm.grading)
+        start = stack(profile, mesh, ws.collocation(nm.intervals).tau, ends, 6)
+        p0 = np.array([H0] + list(ifaces) + (solver.interfaces.pinned_unknowns(0.5, theta) if pin else []))
+        # the pinned try that comes first is Newton's alone: where it fails the classical reading follows
+        fun, p, st = _refined(solver, ws, theta, mesh, start, p0, "newton" if tried_pin_first and best is None else "auto")
+        passes.append({"segments": [int(b) for b in labels], "interfaces": [float(v) for v in ifaces],
+                       "pinned_base": pin, "status": st["status"]})
+        last = st
+        m = len(labels)
+        if not st["success"]:
+            # a segment the solve shrank to nothing (its interfaces left [0, 1] or crossed): the
+            # switch has left the flow there; solve again without it.  A collisional base layer
+            # that vanishes leaves the base pinned at the switch (exact.pinned_base_conditions)
+            gone = np.where(np.diff(np.concatenate([[0.0], np.asarray(p[1:m], float), [1.0]])) <= 0)[0]
+            if pin and tried_pin_first and best is None:
+                pin, tried_pin_first = False, False          # no pinned solution: the classical reading
+                labels, ifaces = classic
+                continue
+            if pin or m == 1 or len(gone) == 0 or not np.all(np.isfinite(p)) or best is not None:
+                break
+            vanished.add(tuple(labels))
+            pin = int(gone[0]) == 0 and labels[0] == 0
+            labels, ifaces = drop_segment(labels, ifaces, int(gone[0]))
+            continue
+        pieces, whole, ends = unstack(fun, p, 6, 1)
+        best = (tuple(labels), fun, p, st, whole, ends, pin)
+        new_labels, new_ifaces = segments_topology(pieces, theta, solver.options, nm.transformed, skip_base=pin)
+        if new_labels == tuple(labels) and np.all(np.diff(ends) > 1e-9):
+            settled = True
+            break
+        if pin and new_labels[0] == 0:
+            pin = False                  # a collisional base layer after all: the classical reading
+        if new_labels in vanished:
+            # the layer this solution's switch asks for vanishes when it is solved for: the switch
+            # is pinned at the end of the flow; a layer thinner than 1e-3 of the depth is reported,
+            # not resolved
+            edge = min([v for v in new_ifaces] + [1.0], key=lambda v: min(v, 1.0 - v))
+            thick = min(edge, 1.0 - edge)
+            if thick < 1e-3:
+                pinned = (f"the switch sits at the {'free surface' if edge > 0.5 else 'base'}: a layer of "
+                          f"{thick * float(p[0]):.2g} d there asks for the other side of it and vanishes when "
+                          "solved for; it is not resolved (a pinned switch)")
+                settled = True
+            break
+        labels, ifaces, H0 = new_labels, new_ifaces, float(p[0])
+        profile = (lambda w: (lambda t, j: w(t)))(whole)
+    if best is None or not settled:
+        st = dict(last, topology_passes=passes)
+        why = (f"{last['status']}; largest residual {last.get('residual', math.nan):.2e}: {last.get('worst', '')}"
+               if best is None else f"the segment topology still changed after {len(passes)} solves")
+        sol = Solution.failure(theta, solver, Status.SOLVER_FAILED, (
+            f"the smoothed solution (width {nm.homotopy_width:g}) converged, but the exact-interface "
+            f"problem from it did not ({why}); segments tried: {[q['segments'] for q in passes]}. Set "
+            "model.branch_width to a small width (0.001) to get the smoothed model, or try a warm start "
+            "from a converged neighbour."), 0.0)
+        sol.companion, sol.stats = comp, {k: v for k, v in st.items() if k != "collocation"}
+        return sol
+    labels, fun, p, st, whole, ends, pin = best
+    st = dict(st, topology_passes=passes, continuation_steps=comp.stats.get("continuation_steps"),
+              continuation_path=comp.stats.get("continuation_path", []), pinned=pinned,
+              pinned_base_weight=float(p[len(labels)]) if pin else None)
+    st["stacked"] = (tuple(labels), fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin)  # not saved
+    st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
+    st["segments_text"] = topology_text(labels, ends, float(p[0]), solver.options)
+    sol = Solution.from_segments(theta, whole, ends, labels, float(p[0]), solver, st)
+    sol.companion = comp
+    sol.finalize()
+    return sol
+
+def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096):
+    """Follow an exact-interface solution from sol.theta to theta_to in the exact model itself
+    (the stacked problem of its segments; natural-parameter continuation with the tangent
+    predictor, Newton corrector and mesh refit of :meth:`continuation`).  After each step the
+    segments are read again (:func:`~kinetic_bvp.scenes.incline.exact.segments_topology`); a
+    changed topology is solved at that point from the current solution (a layer appearing or
+    vanishing on the way).  Returns (Solution or None, PathResult): None where the path
+    stopped, e.g. at a fold of the family (the step fell below ``min_step``)."""
+    from ...bvp.stacked import stack, unstack
+    from .solution import Solution
+    from .solver import incline_path
+    nm = solver.numerics
+    path = incline_path(sol.theta, theta_to)
+    labels, fun0, p0 = sol.stats["stacked"][:3]
+    pin0 = sol.stats["stacked"][5]
+
+    def topo(fun, p, theta, pin=False):
+        pieces, whole, ends = unstack(fun, p, 6, 1)
+        return segments_topology(pieces, theta, solver.options, nm.transformed, skip_base=pin), whole, ends
+
+    def step(state, s0, s1, ds):
+        fun, p, info = state
+        lab, pin = info["labels"], info["pin"]
+        ws = solver.interfaces.workspace(lab, pin)
+        start, pg = tangent_predictor(ws, fun, p, path(s0), path(s1))
+        f2, p2, st = ws.solve_on_mesh(path(s1), fun.mesh, start, pg, method="newton")
+        st = dict(st, labels=lab, pin=pin)
+        _, whole0, ends0 = topo(fun, p, path(s0), pin)
+
+        def resolve(new, ifaces, new_pin, weight=0.5):
+            """Solve the topology ``new`` at s1 from the current solution (a layer or a pinned
+            base appearing or vanishing on the way)."""
+            ws2 = solver.interfaces.workspace(new, new_pin)
+            e2 = [0.0] + list(ifaces) + [1.0]
+            start2 = stack(lambda t, j: whole0(t), fun.mesh, ws2.collocation(fun.N).tau, e2, 6)
+            q0 = np.array([pg[0]] + list(ifaces)
+                          + (solver.interfaces.pinned_unknowns(weight, path(s1)) if new_pin else []))
+            f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "newton")
+            return f3, p3, dict(st3, labels=tuple(new), pin=new_pin)
+
+        m = len(lab)
+        pa = np.asarray(p, float)
+
+        def ordered(q):
+            return bool(np.all(np.diff(np.concatenate([[0.0], np.asarray(q, float)[1:m], [1.0]])) > 0))
+        if not st["success"] or not ordered(p2):
+            lengths = np.diff(np.concatenate([[0.0], np.asarray(pg, float)[1:m], [1.0]]))
+            gone = int(np.argmin(lengths))
+            if m > 1 and lengths[gone] < 1e-3:
+                # the predictor shrinks a thin segment to (nearly) nothing: drop it; a collisional
+                # base layer that vanishes leaves the base pinned at the switch (weight 0 there)
+                new, ifaces = drop_segment(lab, list(pa[1:m]), gone)
+                new_pin = pin or (gone == 0 and lab[0] == 0)
+                return resolve(new, ifaces, new_pin, float(pa[m]) if pin else 0.0)
+            if pin:              # the weight leaves [0, 1]
+                if pg[m] < 0.5:      # at the collisional end: a collisional base layer appears
+                    return resolve((0,) + tuple(lab), [1e-4] + list(pa[1:m]), False)
+                return resolve(lab, list(pa[1:m]), False)       # at the dense end: the base unpins
+            return f2, p2, dict(st, success=False)
+        (new, ifaces), whole, ends = topo(f2, p2, path(s1), pin)
+        if new != tuple(lab):            # a layer appeared or vanished: solve the new topology here
+            if not pin and new == (0,) + tuple(lab) and lab[0] != 0:
+                # the dense base reaches the switch: first the base pinned at it (weight 1 there)
+                out = resolve(lab, list(pa[1:m]), True, 1.0)
+                if out[2]["success"]:
+                    return out
+            return resolve(new, ifaces, pin, float(np.asarray(p2)[m]) if pin else 0.5)
+        return f2, p2, st
+
+    def adapt(state, s):
+        fun, p, info = state
+        ws = solver.interfaces.workspace(info["labels"], info["pin"])
+        th = path(s)
+
+        def newton(mesh, frm, pf):
+            f2, p2, st = ws.solve_on_mesh(th, mesh, frm, pf, method="newton")
+            return f2, p2, dict(st, labels=info["labels"], pin=info["pin"])
+        return refit(state, lambda f, pp, inf: relative_defect(f, lambda X: ws.rhs(X, pp, th), inf["x_scale"])[0],
+                     newton, nm.path_defect_factor * nm.defect_tol if s < 1.0 - 1e-12 else nm.defect_tol,
+                     nm.degree + 1, (1, 2), nm.max_intervals)
+
+    walk = follow(path, (fun0, np.asarray(p0, float), {"labels": tuple(labels), "pin": pin0}), step,
+                  StepControl(first=1.0, grow=1.6, easy_iterations=6, min_step=min_step, max_steps=max_steps),
+                  after_step=adapt)
+    if not walk.ok:
+        return None, walk
+    fun, p, st = walk.state
+    lab, pin = tuple(st["labels"]), st["pin"]
+    pieces, whole, ends = unstack(fun, p, 6, 1)
+    st = dict(st, stacked=(lab, fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin),
+              pinned_base_weight=float(p[len(lab)]) if pin else None,
+              segments_text=topology_text(lab, ends, float(p[0]), solver.options), continuation_steps=walk.steps)
+    st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
+    out = Solution.from_segments(path(1.0), whole, ends, lab, float(p[0]), solver, st)
+    out.finalize()
+    return out, walk
+
+def _refined(solver, ws, theta, mesh, start, p0, method: str = "auto"):
+    """Solve a stacked problem on ``mesh`` from ``start`` and refine it on its defect (as
+    :meth:`_attempt`).  Returns (fun, p, info)."""
+    nm = solver.numerics
+    fun, p, st = ws.solve_on_mesh(theta, mesh, start, p0, method)
+    history = [(len(mesh) - 1, st["method"], st["status"], st["iterations"])]
+    iters = st["iterations"]
+    if st["success"]:
+        def solve(new_mesh, frm, p_from, what="refine"):
+            out = ws.solve_on_mesh(theta, new_mesh, frm, p_from, method="auto")
+            history.append((len(new_mesh) - 1, out[2]["method"], out[2]["status"], out[2]["iterations"]))
+            return out
+        control = DefectControl(lambda f, pp, info: relative_defect(
+            f, lambda X: ws.rhs(X, pp, theta), info["x_scale"])[0], nm.degree + 1, nm.max_intervals)
+        out = refine((fun, p, st), control, solve, nm.defect_tol, nm.max_refinements, nm.max_intervals,
+                     solver._deadline)
+        fun, p, st = out.state
+        iters = sum(h[3] for h in history)
+    return fun, p, dict(st, history=history, iterations_total=iters)
