@@ -62,3 +62,12 @@ def test_unstack_split_and_stack_are_exact_conversions():
     # and stacking the pieces back gives the stacked node values
     again = stack(lambda t, j: pieces[j](t), f.mesh, f.tau, ends, 2)
     assert np.allclose(again.node_values(), f.node_values(), atol=1e-12)
+
+
+def test_branches_of_different_shape_are_refused():
+    a = BVP(n_x=2, n_p=0, n_theta=1, f=lambda x, p, th: [x[1], x[0]],
+            bc_a=lambda x, p, th: [x[0]], bc_b=lambda x, p, th: [x[0] - 1.0])
+    b = BVP(n_x=1, n_p=0, n_theta=1, f=lambda x, p, th: [x[0]],
+            bc_a=lambda x, p, th: [], bc_b=lambda x, p, th: [x[0] - 1.0])
+    with pytest.raises(ValueError, match="same states"):
+        stacked_bvp([a, b], lambda j, yl, yr, p, th: [])
