@@ -55,6 +55,9 @@ class BVP:
                              f"{self.n_x} states and {self.n_p} unknown parameters")
         self.bc_a_names = list(self.bc_a_names) or [f"bc_a{i}" for i in range(ga.numel())]
         self.bc_b_names = list(self.bc_b_names) or [f"bc_b{i}" for i in range(gb.numel())]
+        if (len(self.bc_a_names), len(self.bc_b_names)) != (ga.numel(), gb.numel()):
+            raise ValueError(f"{self.name}: {len(self.bc_a_names)} + {len(self.bc_b_names)} names for "
+                             f"{ga.numel()} + {gb.numel()} boundary conditions")
         self.n_a = ga.numel()
         self.rhs = ca.Function("rhs", [x, p, th], [fx], ["x", "p", "theta"], ["dxdt"])
         self.bca = ca.Function("bc_a", [x, p, th], [ga])
