@@ -116,6 +116,14 @@ def stacked_bvp(branches: Sequence[BVP], interface: Callable, name: str = "stack
                lbx=lbx * m, ubx=ubx * m, lbp=lbp + [0.0] * (m - 1 + k_extra), ubp=ubp + [1.0] * (m - 1 + k_extra), name=name)
 
 
+def segment_of(name: str):
+    """The segment (0-based) of a state, equation or column name of a stacked problem
+    ('x-momentum (29)[2]' -> 1), or None for a name without one (a boundary condition, H)."""
+    if not name.endswith("]") or "[" not in name:
+        return None
+    return int(name.rsplit("[", 1)[1][:-1]) - 1
+
+
 def _interface_names(n, x_names):
     return [f"matching {k + 1}" for k in range(n)] + ["switch"]
 

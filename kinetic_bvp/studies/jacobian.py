@@ -86,10 +86,11 @@ def _state_at_solution(solver, theta, sol=None):
     if sol.fun is None:
         raise RuntimeError(f"the case did not solve ({sol.outcome}): {sol.message}")
     if sol.segments is not None:                  # the stacked problem of the exact interfaces
-        labels, fun, p, xs, ps, pin = sol.stats["stacked"]
-        col = solver.interfaces.workspace(labels, pin).collocation(fun.N)
-        w = col.encode(fun.node_values(), p, xs, ps)
-        P = col.parameters(sol.theta, np.diff(fun.mesh), xs, ps)
+        sk = sol.stats["stacked"]
+        labels, fun, p = sk.labels, sk.fun, sk.p
+        col = solver.interfaces.workspace(labels, sk.pinned).collocation(fun.N)
+        w = col.encode(fun.node_values(), p, sk.x_scale, sk.p_scale)
+        P = col.parameters(sol.theta, np.diff(fun.mesh), sk.x_scale, sk.p_scale)
         note = (f"converged solution ({sol.outcome}) with exact interfaces: {len(labels)} segments stacked "
                 f"({sol.stats.get('segments_text', '')}), each on the final mesh of {fun.N} intervals")
         return col, w, P, fun.mesh, float(sol.H), np.asarray(sol.theta), note, sol
@@ -153,14 +154,14 @@ def fd_jacobian(g, w, Js, rel_step=None):
 def _depths(col, mesh, H, ends=None):
     """y/d of every row and every column (None for the H column).  ``ends``: the segment ends of a
     stacked problem (:mod:`kinetic_bvp.bvp.stacked`), whose names carry their segment as '[j]'."""
-    from ..bvp.stacked import forward
+    from ..bvp.stacked import forward, segment_of
     h = np.diff(mesh)
     tau = col.tau
 
     def y(t, name):
         if ends is None:
             return t * H
-        j = int(name.rsplit("[", 1)[1].rstrip("]")) - 1 if name.endswith("]") else 0
+        j = segment_of(name) or 0
         L = ends[j + 1] - ends[j]
         return (ends[j] + L * t if forward(j) else ends[j + 1] - L * t) * H
 

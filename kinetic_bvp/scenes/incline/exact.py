@@ -31,7 +31,6 @@ import math
 from dataclasses import replace
 from functools import lru_cache
 
-import casadi as ca
 import numpy as np
 
 from ...bvp.continuation import StepControl, follow, tangent_predictor
@@ -42,7 +41,23 @@ from ...status import Status
 
 from ...physics import model as mdl
 from ...physics.model import ModelOptions
-from .problem import make_bvp
+from typing import NamedTuple
+
+from ...bvp.mesh import MeshFunction
+from .problem import make_bvp, physical_states
+
+
+class Stacked(NamedTuple):
+    """The stacked solution behind an exact-interface :class:`Solution` (``stats["stacked"]``, not
+    saved): its segment labels, the stacked MeshFunction and unknowns p = [H, interfaces, base
+    unknowns], the solve's variable scales, and whether the base is pinned."""
+
+    labels: tuple
+    fun: MeshFunction
+    p: np.ndarray
+    x_scale: np.ndarray
+    p_scale: np.ndarray
+    pinned: bool
 
 
 # ----------------------------------------------------------------------------------------------
@@ -80,18 +95,13 @@ def branch_options(opts: ModelOptions, b: int) -> ModelOptions:
 
 def volume_fraction(y, opts: ModelOptions, transformed: bool):
     """nu from the solver states (CasADi or numpy)."""
-    return opts.nu_singular * (1.0 - _exp(-y[2])) if transformed else y[2]
-
-
-def _exp(v):
-    return ca.exp(v) if isinstance(v, (ca.SX, ca.MX)) else np.exp(v)
+    return physical_states(y, opts, transformed)[2]
 
 
 def _dense(y, th, opts: ModelOptions, transformed: bool):
     """Material functions of the dense branch at solver states y (CasADi or numpy)."""
-    nu = volume_fraction(y, opts, transformed)
-    T = _exp(y[4]) if transformed else y[4]
-    return mdl.material_functions(nu, T, y[0], th[mdl.P.restitution], th[mdl.P.chain_constant],
+    x = physical_states(y, opts, transformed)
+    return mdl.material_functions(x[2], x[4], x[0], th[mdl.P.restitution], th[mdl.P.chain_constant],
                                   replace(opts, branch_width=0.0, branch_blend="piecewise", nu_switch=-1.0))
 
 
@@ -148,12 +158,11 @@ def pinned_base_conditions(opts: ModelOptions, transformed: bool):
     collisional base layer, and p(0) is the dense side's for every weight.  k: the number of
     unknowns q (1 or 2)."""
     sharp = replace(opts, branch_width=0.0, branch_blend="piecewise")
-    nus, nsw = opts.nu_singular, opts.nu_switch
+    nsw = opts.nu_switch
     consistent = opts.branch_blend == "consistent"
 
     def bc(y, p, q, th):
-        x = [y[0], y[1], nus * (1.0 - _exp(-y[2])) if transformed else y[2], y[3],
-             _exp(y[4]) if transformed else y[4], y[5]]
+        x = physical_states(y, opts, transformed)
         if not consistent:
             return list(mdl.base_residuals(x, th, sharp, weight=q[0])) + [x[2] - nsw]
         S, T, w, nu_c = x[0], x[4], q[0], q[1]
@@ -299,8 +308,9 @@ def halving_change(sol) -> tuple:
     in H and U, to first order."""
     from ...bvp.mesh import halved
     from ...bvp.stacked import unstack
-    labels, fun, p = sol.stats["stacked"][:3]
-    ws = sol.solver.interfaces.workspace(labels, sol.stats["stacked"][5])
+    sk = sol.stats["stacked"]
+    fun, p = sk.fun, sk.p
+    ws = sol.solver.interfaces.workspace(sk.labels, sk.pinned)
     f2, p2, info = ws.solve_on_mesh(sol.theta, halved(fun.mesh), fun, p, method="newton")
     if not info["success"]:
         return float("inf"), float("inf")
@@ -405,7 +415,7 @@ def sharpen(solver, theta, comp, max_passes: int = 3):
     st = dict(st, topology_passes=passes, continuation_steps=comp.stats.get("continuation_steps"),
               continuation_path=comp.stats.get("continuation_path", []), pinned=pinned,
               pinned_base_weight=float(p[len(labels)]) if pin else None)
-    st["stacked"] = (tuple(labels), fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin)  # not saved
+    st["stacked"] = Stacked(tuple(labels), fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin)
     st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
     st["segments_text"] = topology_text(labels, ends, float(p[0]), solver.options)
     sol = Solution.from_segments(theta, whole, ends, labels, float(p[0]), solver, st)
@@ -426,8 +436,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     from .solver import incline_path
     nm = solver.numerics
     path = incline_path(sol.theta, theta_to)
-    labels, fun0, p0 = sol.stats["stacked"][:3]
-    pin0 = sol.stats["stacked"][5]
+    sk = sol.stats["stacked"]
+    labels, fun0, p0, pin0 = sk.labels, sk.fun, sk.p, sk.pinned
 
     def topo(fun, p, theta, pin=False):
         pieces, whole, ends = unstack(fun, p, 6, 1)
@@ -502,7 +512,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     fun, p, st = walk.state
     lab, pin = tuple(st["labels"]), st["pin"]
     pieces, whole, ends = unstack(fun, p, 6, 1)
-    st = dict(st, stacked=(lab, fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin),
+    st = dict(st, stacked=Stacked(lab, fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin),
               pinned_base_weight=float(p[len(lab)]) if pin else None,
               segments_text=topology_text(lab, ends, float(p[0]), solver.options), continuation_steps=walk.steps)
     st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)

@@ -6,16 +6,26 @@ parameter.  See :mod:`kinetic_bvp.physics.model` for the equations.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from ...physics import backend as bk
 from ...physics import model as mdl
 from ...bvp.problem import BVP
 
 
 #: Names of the solver's states when ``transformed`` (see :func:`make_bvp`).
 TRANSFORMED_NAMES = ("S", "u", "chi", "Q", "lnT", "V")
+
+
+def physical_states(x, opts: mdl.ModelOptions, transformed: bool) -> list:
+    """[S, u, nu, Q, T, V] from the solver states x (a CasADi column, or numpy rows):
+    nu = nu_singular (1 - exp(-chi)) and T = exp(ln T) when ``transformed``."""
+    if not transformed:
+        return [x[i] for i in range(6)]
+    return [x[0], x[1], opts.nu_singular * (1.0 - bk.exp(-x[2])), x[3], bk.exp(x[4]), x[5]]
 
 
 def to_physical(X, opts: mdl.ModelOptions, transformed: bool):
@@ -50,6 +60,7 @@ def solver_derivative(xp, dx, opts: mdl.ModelOptions, transformed: bool):
     return dx
 
 
+@lru_cache(maxsize=32)
 def make_bvp(opts: mdl.ModelOptions, transformed: bool = True) -> BVP:
     """The incline BVP in t = y/H: x' = H f(x), base conditions at t = 0, top at t = 1.
 
@@ -58,14 +69,13 @@ def make_bvp(opts: mdl.ModelOptions, transformed: bool = True) -> BVP:
     chi = infinity and T > 0 holds by construction, which keeps Newton steps
     well scaled in the dense core (at 22 deg the core sits at nu = 0.597).
     Otherwise the states are the physical ones and the bounds 0 < nu < 0.60,
-    T > 0 are handed to IPOPT.
+    T > 0 are handed to IPOPT.  Cached per (options, transformed): the solvers of one model
+    (a case's, its smoothed start's, its segments') share the symbolic build.
     """
     nus = opts.nu_singular
 
     def phys(x):
-        if not transformed:
-            return x
-        return ca.vertcat(x[0], x[1], nus * (1.0 - ca.exp(-x[2])), x[3], ca.exp(x[4]), x[5])
+        return ca.vertcat(*physical_states(x, opts, transformed)) if transformed else x
 
     def f(x, p, theta):
         xp = phys(x)

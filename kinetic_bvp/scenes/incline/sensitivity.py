@@ -126,14 +126,14 @@ def mesh_jacobian(solver, fun, H: float, theta, stacked=None):
 
     values = (H, U, q) at the polished root w = w0 - J^-1 g; J = d(values)/d(theta), 3 x 7, by
     the implicit-function theorem (module docstring); shift = max |J^-1 g|, the change of the
-    (scaled) root.  ``stacked``: (labels, fun, p) of an exact-interface solution, whose system is
+    (scaled) root.  ``stacked``: the :class:`~kinetic_bvp.scenes.incline.exact.Stacked` of an exact-interface solution, whose system is
     the stacked problem of its segments (the interfaces move with theta too).  Raises
     ``ValueError`` if ``fun`` is not a root of the system (the shift is not small, or a value is
     not finite).
     """
     if stacked is not None:
-        labels, fun, p = stacked[:3]
-        col = solver.interfaces.workspace(labels, stacked[5]).collocation(fun.N)
+        fun, p = stacked.fun, stacked.p
+        col = solver.interfaces.workspace(stacked.labels, stacked.pinned).collocation(fun.N)
     else:
         p = np.array([H])
         col = solver.collocation(fun.N)

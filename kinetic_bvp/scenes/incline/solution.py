@@ -99,9 +99,10 @@ class Solution:
         """The interval of :attr:`fun` of interval i of a row or column named ``name`` of the solve
         (with exact interfaces, 'x-momentum (29)[j]' is segment j of the stacked problem, which runs
         backward in odd segments: :mod:`kinetic_bvp.bvp.stacked`)."""
-        if self.segments is None or not name.endswith("]"):
+        from ...bvp.stacked import segment_of
+        j = None if self.segments is None else segment_of(name)
+        if j is None:
             return i
-        j = int(name.rsplit("[", 1)[1][:-1]) - 1
         n = self.fun.N // len(self.segments)
         return j * n + (min(i, n) if j % 2 == 0 else max(n - 1 - i, 0))
 
