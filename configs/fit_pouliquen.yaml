@@ -11,9 +11,6 @@ base:                    # keys of an incline case file shared by every point (m
   bumpiness: pi/3
   top_pressure: 0.037
   top_flux_coefficient: 1.0
-  model:                 # the fit's joint NLP is built on one mesh: the switches smoothed (docs/fit.md)
-    branch_width: 0.01
-    chain_width: 0.02
 free:                    # the fitted parameters, with bounds (initial value: the base value)
   chain_constant: {bounds: [0.05, 2.0]}
   bumpiness: {bounds: [0.1, pi/2]}
@@ -26,3 +23,5 @@ compare: {restitution: 0.60, chain_constant: 0.50, bumpiness: pi/3}   # the pape
 fit:
   approach: levenberg-marquardt        # reduced-space steps, then IPOPT on the joint NLP
   hessian: exact
+  starts:                              # a second start: from the paper's values the steps end on psi's
+    - {chain_constant: 0.3, bumpiness: 0.9}   # upper bound (chi2 169); from here at the lower minimum (125)

@@ -73,7 +73,7 @@ import io as _io
 import math
 import re
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import casadi as ca
@@ -84,8 +84,12 @@ from ..io import config as cfg
 from ..io import files as io
 from ..physics import model as mdl
 from ..physics import reference as ref
+from ..scenes.incline import exact
 from ..scenes.incline import sensitivity as sens
+from ..scenes.incline.exact import Stacked
+from ..bvp.continuation import tangent_predictor
 from ..bvp.driver import refit
+from ..bvp.error import relative_defect
 from ..bvp.mesh import MeshFunction, equidistribute
 from ..scenes.incline.solution import Solution, finite_or_none as _num
 from ..status import Status
@@ -95,9 +99,6 @@ FREE_PARAMETERS = ("restitution", "chain_constant", "bumpiness", "top_pressure",
 #: The paper's own choice, drawn beside the fit.
 PAPER_PARAMETERS = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": math.pi / 3}
 TOP_KEYS = ("name", "description", "base", "free", "data", "compare", "fit")
-#: The widths of the switches in a fit unless its base sets them: the former smoothed default of
-#: incline cases (exact interfaces split the depth into segments, which the joint NLP has not got).
-FIT_SMOOTHING = {"branch_width": 0.01, "chain_width": 0.02}
 POINT_KEYS = ("id", "inclination_deg", "holdup", "H_over_d", "H_sigma", "U", "U_sigma")
 POULIQUEN_KEYS = ("inclination_deg", "H_over_d", "H_over_h_stop", "U_relative_sigma")
 #: fit options: key -> (default, lower, upper) or (default, choices)
@@ -106,6 +107,7 @@ FIT_OPTIONS = {
     "hessian": ("exact", ("exact", "gauss-newton")),
     "handover": (1.0, 0.0, 1e6),     # LM hands over to IPOPT below this Gauss-Newton step (in std)
     "lm_max_iter": (40, 0, 10000),
+    "starts": (1, 1, 64),            # Levenberg-Marquardt runs: the initial values, then Halton points
     "stationarity": (0.1, 0.0, 1e6),  # accepted Gauss-Newton step at the verified solutions (in std)
     "max_passes": (3, 1, 20),
     "intervals": (0, 0, 20000),      # 0: every case keeps its own verified start mesh
@@ -117,7 +119,7 @@ FIT_OPTIONS = {
     "print_level": (0, 0, 12),
     "ipopt": ({}, None),             # further IPOPT options, passed as they are
 }
-FIT_INTEGERS = ("intervals", "max_iter", "stage_max_iter", "print_level", "max_passes", "lm_max_iter")
+FIT_INTEGERS = ("intervals", "max_iter", "stage_max_iter", "print_level", "max_passes", "lm_max_iter", "starts")
 HOLDUP_INDEX = mdl.P.holdup
 
 
@@ -231,12 +233,6 @@ def resolve_fit_spec(data: dict) -> FitSpec:
                                 "from the data points, and a fit is of the incline scene")
     if "description" in data:
         cfg.check_free_text("description", data["description"])
-    model_in = base_in.get("model")
-    if model_in is None or isinstance(model_in, dict):
-        # the fit's joint NLP is built on one collocation mesh: unless the base says otherwise, the
-        # switches are smoothed by FIT_SMOOTHING (exact interfaces, the default of a case, are refused
-        # by run_fit with the way out)
-        base_in = dict(base_in, model={**FIT_SMOOTHING, **(model_in or {})})
     base = cfg.resolve(dict(base_in, scene="incline", name=data.get("name", "fit"),
                             inclination_deg=25.0, holdup=1.0))[0]
     for k in ("inclination_deg", "holdup", "id"):
@@ -290,6 +286,9 @@ def resolve_fit_spec(data: dict) -> FitSpec:
     options = {}
     for k, spec in FIT_OPTIONS.items():
         v = opts_in.get(k, spec[0])
+        if k == "starts" and isinstance(v, list):
+            options[k] = _start_list(v, free)
+            continue
         if spec[1] is None:
             if not isinstance(v, dict):
                 raise cfg.CaseError(f"fit.{k} = {v!r} must be a mapping of IPOPT option names to values")
@@ -307,9 +306,39 @@ def resolve_fit_spec(data: dict) -> FitSpec:
                 if k == "intervals" and 0 < v < 4:
                     raise cfg.CaseError(f"fit.intervals = {v} is out of range: 0 (keep each case's mesh) or 4 to 20000")
         options[k] = v
+    if _n_starts(options["starts"]) > 1 and options["approach"] != "levenberg-marquardt":
+        raise cfg.CaseError(f"fit.starts = {options['starts']} needs fit.approach: levenberg-marquardt (the "
+                            "starts are Levenberg-Marquardt runs); use fit.starts: 1 with the homotopy")
     return FitSpec(name=str(data.get("name", "fit")), description=str(data.get("description", "")),
                    base=base, free=free, points=points, compare=compare, options=options, source=source,
                    raw=copy.deepcopy(data))
+
+
+def _n_starts(starts) -> int:
+    """The number of starts of ``fit.starts``: a count, or a list of further starts after the initial values."""
+    return 1 + len(starts) if isinstance(starts, list) else int(starts)
+
+
+def _start_list(items: list, free: list) -> list:
+    """``fit.starts`` as a list: further initial values of free parameters (the others keep theirs),
+    each inside its bounds."""
+    bounds = {f.name: (f.lower, f.upper) for f in free}
+    out = []
+    for j, item in enumerate(items):
+        key = f"fit.starts[{j}]"
+        if not isinstance(item, dict) or not item:
+            raise cfg.CaseError(f"{key} = {item!r} must map free parameters to initial values, "
+                                f"e.g. {{{free[0].name}: {free[0].initial:g}}}")
+        _unknown(f"{key}.", item, list(bounds))
+        vals = {}
+        for name, v in item.items():
+            v = _parameter_value(f"{key}.{name}", name, v)
+            lo, hi = bounds[name]
+            if not lo <= v <= hi:
+                raise cfg.CaseError(f"{key}.{name} = {v:g} is outside free.{name}.bounds [{lo:g}, {hi:g}]")
+            vals[name] = v
+        out.append(vals)
+    return out
 
 
 def _check_ipopt_options(key, options: dict):
@@ -452,7 +481,7 @@ def _chain_order(points: list) -> list:
     return planner.nearest_tree(n, lambda i, j: dist(points[i], points[j]), first)
 
 
-def _solve_point(solver, spec: FitSpec, pt: Point, params: dict, warm, holdup=None) -> Solution:
+def _solve_point(solver, spec: FitSpec, pt: Point, params: dict, warm, holdup=None, cold_fallback=True) -> Solution:
     """Solve one point at ``params``; where the depth is measured, Newton on the hold-up until H matches,
     from the hold-up ``H * (warm hold-up / warm H)`` (the warm case's mean volume fraction; 0.58 cold)."""
     t0 = time.perf_counter()
@@ -461,7 +490,7 @@ def _solve_point(solver, spec: FitSpec, pt: Point, params: dict, warm, holdup=No
     sol = None
     for _ in range(10):
         theta = spec.theta(pt, params, holdup)
-        sol = solver.solve(theta, warm=warm, cold_fallback=True)
+        sol = solver.solve(theta, warm=warm, cold_fallback=cold_fallback or warm is None)
         if not sol.converged or not pt.holdup_free:
             break
         err = sol.H - pt.H
@@ -481,11 +510,13 @@ def _solve_point(solver, spec: FitSpec, pt: Point, params: dict, warm, holdup=No
 
 
 def solve_points(solver, spec: FitSpec, params: dict, warm_from=None, holdups=None, echo=None,
-                 label="") -> list:
+                 label="", cold_fallback: bool = True, stop_at_failure: bool = False) -> list:
     """Verified solutions of every point at ``params`` (a Solution per point; failures included).
 
     Warm starts: ``warm_from[i]`` (the same point at other parameters) if given, else the
-    nearest solved point (:func:`_chain_order`).
+    nearest solved point (:func:`_chain_order`); a point whose continuation from its warm start
+    fails is tried cold unless ``cold_fallback`` is False.  ``stop_at_failure``: after the first
+    point without a verified solution the others are not tried (None in the list).
     """
     sols = [None] * len(spec.points)
     for i, parent in _chain_order(spec.points):
@@ -496,11 +527,14 @@ def solve_points(solver, spec: FitSpec, params: dict, warm_from=None, holdups=No
         elif parent is not None and sols[parent].converged:
             warm = sols[parent]
         try:
-            sol = _solve_point(solver, spec, pt, params, warm, None if holdups is None else holdups[i])
+            sol = _solve_point(solver, spec, pt, params, warm, None if holdups is None else holdups[i],
+                               cold_fallback)
         except Exception as err:  # one point's crash must not lose the others
             sol = Solution.failure(spec.theta(pt, params, pt.holdup or 1.0), solver, Status.SOLVER_ERROR,
                                    f"{type(err).__name__}: {err}", math.nan)
         sols[i] = sol
+        if stop_at_failure and not sol.converged:
+            break
         if echo:
             echo(f"  {label}{pt.id}: {sol.outcome}"
                  + (f" H/d = {sol.H:.5g} U = {sol.U:.5g} (hold-up {sol.holdup:.5g}, {sol.wall_time_s:.2f} s)"
@@ -513,18 +547,74 @@ def solve_points(solver, spec: FitSpec, params: dict, warm_from=None, holdups=No
 # ---------------------------------------------------------------------------
 @dataclass
 class CaseState:
-    """A case solved on a fixed mesh (solver states): its solution, parameters, and IFT sensitivities."""
+    """A case solved on a fixed mesh (solver states): its solution, parameters, and IFT sensitivities.
+
+    ``p`` holds the unknowns of the case's collocation system: [H] on one mesh (smoothed switches),
+    or with exact interfaces (the default) the stacked problem's [H, interface heights, base
+    unknowns] for the segments ``labels`` (:mod:`kinetic_bvp.scenes.incline.exact`), with the base
+    pinned at the switch if ``pinned``.  The topology is fixed while the case is re-solved on its
+    mesh; a solve that leaves it (:func:`same_topology`) is a failed solve."""
 
     fun: MeshFunction
-    H: float
+    p: np.ndarray
     theta: np.ndarray
     holdup: float
     vals: np.ndarray = None
     J: np.ndarray = None
+    labels: tuple = None
+    pinned: bool = False
+
+    @property
+    def H(self) -> float:
+        return float(self.p[0])
 
     @property
     def item(self):
         return self.vals, self.J
+
+    @property
+    def stacked(self):
+        """The :class:`~kinetic_bvp.scenes.incline.exact.Stacked` of an exact-interface state (else None)."""
+        return None if self.labels is None else Stacked(self.labels, self.fun, self.p, None, None, self.pinned)
+
+    def moved(self, fun, p, theta, holdup, vals=None, J=None) -> "CaseState":
+        """The same system (topology) at another solution."""
+        return replace(self, fun=fun, p=np.asarray(p, float), theta=np.asarray(theta, float), holdup=holdup,
+                       vals=vals, J=J)
+
+
+def system(solver, state: CaseState):
+    """The :class:`~kinetic_bvp.bvp.newton.Workspace` of a state: the solver's own (one mesh) or the
+    stacked problem of its segments."""
+    return solver.workspace if state.labels is None else solver.interfaces.workspace(state.labels, state.pinned)
+
+
+def state_of(sol: Solution) -> CaseState:
+    """The :class:`CaseState` of a verified solution (its stacked system with exact interfaces)."""
+    sk = sol.stats.get("stacked") if sol.segments is not None else None
+    if sol.segments is not None and sk is None:
+        raise ValueError("an exact-interface solution loaded from disk has no stacked system; solve it again")
+    if sk is None:
+        return CaseState(sol.fun, np.array([sol.H]), np.asarray(sol.theta, float), sol.holdup)
+    return CaseState(sk.fun, np.asarray(sk.p, float), np.asarray(sol.theta, float), sol.holdup,
+                     labels=tuple(sk.labels), pinned=bool(sk.pinned))
+
+
+def same_topology(solver, state: CaseState) -> bool:
+    """A stacked solution still has the segments of its system: interfaces ordered inside (0, 1),
+    base unknowns in [0, 1], and no switch crossing inside a segment."""
+    if state.labels is None:
+        return True
+    from ..bvp.stacked import unstack
+    m = len(state.labels)
+    p = np.asarray(state.p, float)
+    ends = np.concatenate([[0.0], p[1:m], [1.0]])
+    if not (np.all(np.isfinite(p)) and np.all(np.diff(ends) > 0) and np.all((p[m:] >= 0) & (p[m:] <= 1))):
+        return False
+    pieces, _, _ = unstack(state.fun, p, 6, 1)
+    labels, _ = exact.segments_topology(pieces, state.theta, solver.options, solver.numerics.transformed,
+                                        skip_base=state.pinned)
+    return tuple(labels) == tuple(state.labels)
 
 
 def case_states(solver, spec: FitSpec, sols: list) -> list:
@@ -532,64 +622,76 @@ def case_states(solver, spec: FitSpec, sols: list) -> list:
     N = spec.options["intervals"]
     out = []
     for sol in sols:
-        fun, H = sol.fun, sol.H
+        st = state_of(sol)
+        fun, p = st.fun, st.p
         if N and N != fun.N:
-            xs = np.maximum(np.max(np.abs(fun.node_values()), axis=1), 1e-2)
-            err, _ = solver.defect_per_interval(fun, H, sol.theta, xs)
-            mesh = equidistribute(fun.mesh, err, solver.numerics.degree + 1, N)
-            fun, H, st = solver.solve_on_mesh(sol.theta, mesh, fun, H, method="newton")
-            if not st["success"]:
+            ws = system(solver, st)
+            mesh = equidistribute(fun.mesh, _defect(ws, fun, p, st.theta), solver.numerics.degree + 1, N)
+            fun, p, info = ws.solve_on_mesh(st.theta, mesh, fun, p, method="newton")
+            if not info["success"]:
                 raise RuntimeError(f"a start solution could not be moved to a mesh of {N} intervals "
-                                   f"({st['status']}); use fit.intervals: 0 or more intervals")
-        vals, J, _ = sens.mesh_jacobian(solver, fun, H, sol.theta)
-        out.append(CaseState(fun, H, np.asarray(sol.theta, float), sol.holdup, vals, J))
+                                   f"({info['status']}); use fit.intervals: 0 or more intervals")
+        st = st.moved(fun, p, st.theta, st.holdup)
+        vals, J, _ = sens.mesh_jacobian(solver, fun, st.H, st.theta, st.stacked)
+        out.append(st.moved(fun, p, st.theta, st.holdup, vals, J))
     return out
 
 
-def _defect(solver, fun, H, theta):
+def _defect(ws, fun, p, theta):
+    """Relative defect per interval of ``fun`` for the system ``ws`` (state scales from its nodes)."""
     xs = np.maximum(np.max(np.abs(fun.node_values()), axis=1), 1e-2)
-    err, _ = solver.defect_per_interval(fun, H, theta, xs)
-    return err
+    return relative_defect(fun, lambda X: ws.rhs(X, p, theta), xs)[0]
 
 
 def _solve_on_state(solver, theta, state: CaseState):
-    """Newton on the state's mesh at theta from the tangent predictor; (fun, H) or (None, None)."""
-    if hasattr(solver, "predict"):
-        start, Hg = solver.predict(state.fun, state.H, state.theta, theta)
-    else:  # pragma: no cover - older solver without the tangent predictor
-        start, Hg = state.fun, state.H
-    fun, H, st = solver.solve_on_mesh(theta, state.fun.mesh, start, Hg, method="newton")
-    return (fun, H) if st["success"] else (None, None)
+    """The case at theta from ``state``: Newton on its mesh and system from the tangent predictor,
+    as a :class:`CaseState` without sensitivities (None on failure).  With exact interfaces, a
+    solve that leaves the state's segments (a thin layer vanishing, a new crossing) is followed
+    instead in the exact model from the state (:meth:`InclineSolver.continue_exact`, which
+    changes the topology on the way); the returned state then has the new segments and mesh."""
+    ws = system(solver, state)
+    start, pg = tangent_predictor(ws, state.fun, state.p, state.theta, theta)
+    fun, p, st = ws.solve_on_mesh(theta, state.fun.mesh, start, pg, method="newton")
+    new = state.moved(fun, p, theta, state.holdup)
+    if st["success"] and same_topology(solver, new):
+        return new
+    if state.labels is None:
+        return None
+    sol = exact.stacked_solution(solver, state.theta, state.labels, state.fun, state.p, state.pinned, {})
+    out, _ = solver.continue_exact(sol, theta)
+    return None if out is None else state_of(out)
 
 
 def refresh_mesh(solver, state: CaseState, factor: float = 10.0, max_intervals: int | None = None):
     """Keep a state's mesh fitted to its solution as the parameters move: if the defect exceeds
     ``factor`` x ``numerics.defect_tol``, equidistribute it on the same N, then on 2N, re-solving by
-    Newton at the same parameters.  Returns (fun, H) (unchanged if the mesh is still good)."""
-    fun, p, _ = refit((state.fun, np.array([state.H]), None),
-                      lambda f, p, info: _defect(solver, f, float(p[0]), state.theta),
-                      solver._newton_at(state.theta), factor * solver.numerics.defect_tol,
-                      solver.numerics.degree + 1, (1, 2, 4), max_intervals or solver.numerics.max_intervals)
-    return fun, float(p[0])
+    Newton at the same parameters.  Returns (fun, p) (unchanged if the mesh is still good)."""
+    ws = system(solver, state)
+
+    def newton(mesh, frm, pf):
+        return ws.solve_on_mesh(state.theta, mesh, frm, pf, method="newton")
+    fun, p, _ = refit((state.fun, np.asarray(state.p, float), None),
+                      lambda f, pp, info: _defect(ws, f, pp, state.theta), newton,
+                      factor * solver.numerics.defect_tol, solver.numerics.degree + 1, (1, 2, 4),
+                      max_intervals or solver.numerics.max_intervals)
+    return fun, np.asarray(p, float)
 
 
 def solve_state(solver, spec: FitSpec, pt: Point, params: dict, state: CaseState, holdup: float):
     """The case at ``params`` from ``state``; a point with its depth imposed gets the hold-up
     that gives its H (Newton on the hold-up, dH/d(hold-up) from the IFT sensitivities).  None on failure."""
     theta = spec.theta(pt, params, holdup)
-    fun, H = _solve_on_state(solver, theta, state)
-    if fun is None:
-        return None
+    new = _solve_on_state(solver, theta, state)
     for _ in range(8):
-        vals, J, _ = sens.mesh_jacobian(solver, fun, H, theta)
-        if pt.mode != "depth" or abs(H - pt.H) <= 1e-11 * pt.H:
-            return CaseState(fun, H, theta, holdup, vals, J)
-        holdup = holdup - (H - pt.H) / J[0, HOLDUP_INDEX]
-        th2 = spec.theta(pt, params, holdup)
-        fun, H = _solve_on_state(solver, th2, CaseState(fun, H, theta, holdup))
-        theta = th2
-        if fun is None:
+        if new is None:
             return None
+        new.holdup = holdup
+        vals, J, _ = sens.mesh_jacobian(solver, new.fun, new.H, theta, new.stacked)
+        if pt.mode != "depth" or abs(new.H - pt.H) <= 1e-11 * pt.H:
+            return new.moved(new.fun, new.p, theta, holdup, vals, J)
+        holdup = holdup - (new.H - pt.H) / J[0, HOLDUP_INDEX]
+        theta = spec.theta(pt, params, holdup)
+        new = _solve_on_state(solver, theta, new)
     return None
 
 
@@ -688,9 +790,9 @@ def reduced_gauss_newton(solver, spec: FitSpec, states: list, params: dict, echo
                 # keep the meshes fitted to the moving solutions (the chi^2 of the next step is
                 # measured on the refreshed meshes)
                 for i, (pt, st) in enumerate(zip(spec.points, new)):
-                    fun, H = refresh_mesh(solver, st)
+                    fun, p = refresh_mesh(solver, st)
                     if fun is not st.fun:
-                        s3 = solve_state(solver, spec, pt, trial, CaseState(fun, H, st.theta, st.holdup),
+                        s3 = solve_state(solver, spec, pt, trial, st.moved(fun, p, st.theta, st.holdup),
                                          st.holdup)
                         if s3 is not None:
                             new[i] = s3
@@ -726,14 +828,14 @@ class FitNLP:
         model, data, sigma, self.log_target = [], [], [], []
         transformed = solver.numerics.transformed
         for pt, sol in zip(spec.points, states):
-            fun, H = sol.fun, sol.H
-            col = solver.collocation(fun.N)
+            fun = sol.fun
+            col = system(solver, sol).collocation(fun.N)
             nodes = fun.node_values()
-            xs, ps = col.scales(nodes, [H], solver.workspace.policy.scale_floor)
+            xs, ps = col.scales(nodes, sol.p, solver.workspace.policy.scale_floor)
             h = np.diff(fun.mesh)
             w = ca.MX.sym(f"w_{pt.id}", col.n_w)
-            w0 = col.encode(nodes, [H], xs, ps)
-            seg0 = np.array(ca.Function("s", [w], [sens.velocity_segments(col, w, h, xs)])(w0)).ravel()
+            w0 = col.encode(nodes, sol.p, xs, ps)
+            seg0 = np.array(ca.Function("s", [w], [sens.velocity_segments(col, w, h, xs, ps)])(w0)).ravel()
             Us = max(abs(float(seg0.sum())), 1e-6)
             c = ca.MX.sym(f"U_{pt.id}", col.N)           # running integral of u / Us over the intervals
             theta = [ca.MX(v) for v in sol.theta]
@@ -746,7 +848,7 @@ class FitNLP:
                 theta[HOLDUP_INDEX] = a * hold0
             P = ca.vertcat(ca.vertcat(*theta), ca.DM(h), ca.DM(xs), ca.DM(ps))
             g.append(col.g_fun(w, P) * ca.DM(self._row_scale(col, h)))
-            seg = sens.velocity_segments(col, w, h, xs).T / Us
+            seg = sens.velocity_segments(col, w, h, xs, ps).T / Us
             g.append(c - ca.vertcat(0, c[:-1]) - seg)
             iH = col.N * col.block + col.bvp.n_x
             Hsym = w[iH] * ps[0]
@@ -762,10 +864,10 @@ class FitNLP:
                 data.append(pt.H)
                 sigma.append(pt.H_sigma)
                 self.log_target.append(False)
-            if transformed:
-                lb, ub = np.full(col.n_w, -np.inf), np.full(col.n_w, np.inf)
-            else:                               # the physical states need their bounds (G singular at 0.60)
-                lb, ub = col.bounds(xs, ps)
+            lb, ub = col.bounds(xs, ps)
+            if transformed:                     # the physical states need their bounds (G singular at 0.60)
+                n_free = col.n_w - (col.bvp.n_p - 1)     # the interfaces and base unknowns keep theirs
+                lb[:n_free], ub[:n_free] = -np.inf, np.inf
             x += [w, c]
             x0 += [w0, np.cumsum(seg0) / Us]
             lbx += [lb, np.full(col.N, -np.inf)]
@@ -776,7 +878,7 @@ class FitNLP:
                 lbx.append([0.1 / hold0])
                 ubx.append([1000.0 / hold0])
             self.cases.append({"col": col, "mesh": fun.mesh, "xs": xs, "ps": ps, "w": w, "c": c, "a": a,
-                               "hold0": hold0, "Us": Us, "U": U, "H": Hsym})
+                               "hold0": hold0, "Us": Us, "U": U, "H": Hsym, "state": sol})
         x.append(self.b)
         x0.append([params[f.name] / f.scale for f in spec.free])
         lbx.append([f.lower / f.scale for f in spec.free])
@@ -888,7 +990,8 @@ class FitNLP:
             wfun = ca.Function("w", [self.x], [cs["w"], cs["a"] if cs["a"] is not None else ca.MX(1.0), cs["U"]])
             w, a, U = (np.array(v).ravel() for v in wfun(x))
             f, p = cs["col"].decode(w, cs["mesh"], cs["xs"], cs["ps"])
-            cases.append({"fun": f,
+            cases.append({"fun": f, "p": np.asarray(p, float), "labels": cs["state"].labels,
+                          "pinned": cs["state"].pinned,
                           "H": float(p[0]), "holdup": float(a[0] * cs["hold0"]), "U": float(U[0])})
         return {"success": success, "status": status, "iterations": total, "stages": stages,
                 "wall_time_s": time.perf_counter() - t0, "params": beta, "cases": cases,
@@ -1065,13 +1168,22 @@ def _at_bounds(spec: FitSpec, params: dict) -> dict:
 
 def _resolve_fitted(solver, spec, fitted, res, warm_sols, echo):
     """Every case at the fitted parameters by the normal solver path (continuation from the NLP's
-    solution, refinement, verification); a case that fails is tried again from ``warm_sols``."""
+    solution, refinement, verification); a case that fails is tried again from ``warm_sols``.
+    With exact interfaces the NLP's stacked solution is refined in the exact model
+    (:meth:`InclineSolver.continue_exact`, which also reads its segments again)."""
     final = []
     for i, (pt, cs) in enumerate(zip(spec.points, res["cases"])):
         theta = spec.theta(pt, fitted, cs["holdup"])
         try:
-            warm = Solution.from_mesh(theta, cs["fun"], cs["H"], solver, {"status": "fit NLP"})
-            sol = solver.solve(theta, warm=warm, cold_fallback=False)
+            if cs["labels"] is None:
+                warm = Solution.from_mesh(theta, cs["fun"], cs["H"], solver, {"status": "fit NLP"})
+                sol = solver.solve(theta, warm=warm, cold_fallback=False)
+            else:
+                warm = exact.stacked_solution(solver, theta, cs["labels"], cs["fun"], cs["p"], cs["pinned"],
+                                              {"status": "fit NLP"})
+                sol, _ = solver.continue_exact(warm, theta)
+                sol = sol or Solution.failure(theta, solver, Status.CONTINUATION_FAILED,
+                                              "the fit NLP's solution did not refine", 0.0)
             if not sol.converged:
                 sol = solver.solve(theta, warm=warm_sols[i], cold_fallback=True)
         except Exception as err:  # one case's crash must not lose the others
@@ -1080,6 +1192,76 @@ def _resolve_fitted(solver, spec, fitted, res, warm_sols, echo):
         echo(f"  fitted {pt.id}: {sol.outcome}" + (f" H/d = {sol.H:.6g} U = {sol.U:.6g} (NLP: {cs['U']:.6g})"
                                                   if sol.converged else f": {sol.message}"))
     return final
+
+
+def _radical_inverse(k: int, base: int) -> float:
+    """The k-th point of van der Corput's sequence in ``base`` (k >= 1)."""
+    out, f = 0.0, 1.0 / base
+    while k:
+        k, r = divmod(k, base)
+        out += r * f
+        f /= base
+    return out
+
+
+HALTON_BASES = (2, 3, 5, 7, 11)      # one per free parameter (at most five: FREE_PARAMETERS)
+
+
+def start_values(spec: FitSpec) -> list:
+    """The parameters of the starts of a fit (``fit.starts``): the initial values, then either the
+    listed ones or, for a count n, the points 1 .. n - 1 of the Halton sequence (bases 2, 3, 5, 7,
+    11, one per free parameter, in the order of ``free``) on the box of the bounds: deterministic,
+    and spread over the whole box."""
+    starts = spec.options["starts"]
+    out = [spec.parameters()]
+    if isinstance(starts, list):
+        return out + [spec.parameters(v) for v in starts]
+    for k in range(1, int(starts)):
+        out.append(spec.parameters({f.name: f.lower + _radical_inverse(k, b) * (f.upper - f.lower)
+                                    for f, b in zip(spec.free, HALTON_BASES)}))
+    return out
+
+
+def multistart(solver, spec: FitSpec, init_sols: list, echo) -> tuple:
+    """Levenberg-Marquardt from each start of :func:`start_values` (``fit.starts`` of them).
+
+    Every case is solved at a start's parameters by continuation from its solution at the initial
+    values (``init_sols``; no cold start); a start where some case has no verified solution is
+    recorded and skipped at that case (where no steady flow is reachable, a failed continuation
+    costs 10-100 s).
+    Returns (records, best) with best = (params, states, lm info) of the lowest chi^2 reached, the
+    run the fit goes on from (IPOPT on the joint NLP, verification)."""
+    opt = spec.options
+    names = [f.name for f in spec.free]
+    records, best = [], None
+    for k, params0 in enumerate(start_values(spec)):
+        ts = time.perf_counter()
+        rec = {"start": k, "initial": {n: params0[n] for n in names}}
+        echo(f"start {k}: " + _params_text(rec["initial"]))
+        sols = init_sols if k == 0 else solve_points(solver, spec, params0, warm_from=init_sols,
+                                                     cold_fallback=False, stop_at_failure=True)
+        bad = [(p, s) for p, s in zip(spec.points, sols) if s is not None and not s.converged]
+        if bad:
+            p, s = bad[0]
+            rec.update(reached=False, outcome=Status.NO_START, wall_time_s=time.perf_counter() - ts,
+                       message=f"{p.id} has no verified solution here ({s.outcome}: {s.message})")
+            echo(f"  skipped: {rec['message']}")
+            records.append(rec)
+            continue
+        params, states, lm = reduced_gauss_newton(solver, spec, case_states(solver, spec, sols), params0,
+                                                  max_iter=opt["lm_max_iter"], handover=opt["handover"])
+        rec.update(reached=True, parameters={n: params[n] for n in names}, chi2=lm["chi2"],
+                   status=lm["status"], steps=lm["steps"], at_bound=sorted(_at_bounds(spec, params)),
+                   wall_time_s=time.perf_counter() - ts)
+        echo(f"  chi2 = {lm['chi2']:.6g} at " + _params_text(rec["parameters"]) + f" ({lm['status']}, "
+             f"{lm['steps']} step(s), {rec['wall_time_s']:.1f} s)")
+        records.append(rec)
+        if best is None or lm["chi2"] < best[2]["chi2"]:
+            best = (params, states, dict(lm, start=k))
+    if best is not None:
+        for rec in records:
+            rec["chosen"] = rec["start"] == best[2]["start"]
+    return records, best
 
 
 def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
@@ -1101,12 +1283,6 @@ def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
     t0 = time.perf_counter()
     echo = echo or (lambda *a, **k: None)
     solver = solver_for(dict(spec.base, inclination_deg=25.0, holdup=1.0))
-    if solver.exact or solver.options.chain_width == 0:
-        raise cfg.CaseError(
-            "the fit needs the smoothed switches for now: model.branch_width = 0 or model.chain_width = 0 "
-            "(exact interfaces) in the fit's base is refused; leave them out (the fit then uses 0.01 and "
-            "0.02) or set widths > 0.  Its joint NLP is built on one collocation mesh, and exact interfaces "
-            "split the depth into segments (docs/fit.md)")
     names = [f.name for f in spec.free]
     init = spec.parameters()
     opt = spec.options
@@ -1138,15 +1314,27 @@ def run_fit(spec: FitSpec, outdir=None, echo=print) -> dict:
             + ". The fit needs every case solved at its start; change the initial values or drop these points."))
         return _finish(result, spec, starts, None, cmp_sols, cmp_params, outdir, echo, t0, timings)
 
-    states = case_states(solver, spec, starts)
     params = dict(init)
     warm_sols = starts
     passes = []
     final = None
+    chosen = None
+    if _n_starts(opt["starts"]) > 1:
+        # 2a of pass 1 from several starts: the fit goes on from the lowest chi^2 reached
+        ts = time.perf_counter()
+        echo(f"Levenberg-Marquardt from {_n_starts(opt['starts'])} starts (fit.starts)")
+        result["starts"], chosen = multistart(solver, spec, starts, echo)
+        timings["reduced_steps_s"] += time.perf_counter() - ts
+        params, states = dict(chosen[0]), chosen[1]
+        echo(f"  the fit goes on from start {chosen[2]['start']} (lowest chi2, {chosen[2]['chi2']:.6g})")
+    else:
+        states = case_states(solver, spec, starts)
     for k_pass in range(1, opt["max_passes"] + 1):
         info = {"pass": k_pass, "mesh_intervals": [st.fun.N for st in states]}
         # 2a. globalisation in the reduced space
-        if opt["approach"] == "levenberg-marquardt":
+        if k_pass == 1 and chosen is not None:
+            info["levenberg_marquardt"] = dict(chosen[2], parameters={n: params[n] for n in names})
+        elif opt["approach"] == "levenberg-marquardt":
             ts = time.perf_counter()
             echo(f"pass {k_pass}: Levenberg-Marquardt steps (every case re-solved on its mesh)")
             params, states, lm = reduced_gauss_newton(solver, spec, states, params, echo=echo,
@@ -1342,6 +1530,12 @@ def report_text(result: dict) -> str:
     st = result.get("statistics")
     if st:
         lines.append(f"  chi2 = {st['chi2']:.4g} for {st['dof']} degrees of freedom")
+    for r in result.get("starts") or []:
+        lines.append(f"  start {r['start']} ({_params_text(r['initial'])}): "
+                     + (f"chi2 = {r['chi2']:.6g} at {_params_text(r['parameters'])}"
+                        + (f" [{', '.join(r['at_bound'])} at a bound]" if r["at_bound"] else "")
+                        + ("  <- the fit" if r.get("chosen") else "") if r["reached"]
+                        else f"{r['outcome']}: {r['message']}"))
     lines.append(f"  RMS relative error in U: fitted {_pct(result.get('rms_rel_error_U_fit'))}"
                  + (f", comparison ({_params_text(result['compare']['parameters'])}) "
                     f"{_pct(result['compare'].get('rms_rel_error_U'))}" if result.get("compare") else ""))

@@ -102,19 +102,6 @@ def test_a_switch_that_leaves_the_flow_is_dropped_and_a_pinned_one_reported():
     assert "pinned" in sol.summary()["switch"]["pinned"] and "free surface" in sol.summary()["switch"]["pinned"]
 
 
-@pytest.mark.parametrize("model", [{"branch_width": 0}, {"chain_width": 0}])
-def test_the_fit_smooths_unless_told_and_refuses_exact_interfaces_with_the_way_out(tmp_path, model):
-    from kinetic_bvp.studies import fit
-    spec = {"name": "t", "base": {"restitution": 0.6, "chain_constant": 0.5, "bumpiness": 1.0},
-            "free": {"chain_constant": {"bounds": [0.2, 1.0]}},
-            "data": {"points": [{"inclination_deg": 25, "holdup": 5, "U": 1.0, "U_sigma": 0.1}]}}
-    plain = fit.resolve_fit_spec(spec)
-    assert (plain.base["model"]["branch_width"], plain.base["model"]["chain_width"]) == (0.01, 0.02)
-    exact = fit.resolve_fit_spec(dict(spec, base=dict(spec["base"], model=model)))
-    with pytest.raises(cfg.CaseError, match="leave them out"):
-        fit.run_fit(exact, tmp_path, echo=None)
-
-
 def test_continuation_in_the_exact_model_agrees_with_solves_and_follows_a_vanishing_layer(exact):
     # InclineSolver.continue_exact follows the stacked problem itself: to hold-up 4 it agrees with a
     # fresh solve (smoothed start, then sharpened) to 1e-10; to 22 deg the collisional top layer
@@ -182,3 +169,16 @@ def test_the_smoothed_solutions_tend_to_the_pinned_base():
         assert sm.converged, sm.message
         gaps.append(abs(sm.H / p28.H - 1))
     assert gaps[0] > 5 * gaps[1] and gaps[1] < 1e-4, gaps
+
+
+def test_a_layer_thinner_than_thin_layer_is_tried_by_newton_alone_then_dropped():
+    # 25 deg, hold-up 11, c = 0.42, psi = 1.25: the smoothed start ends in a collisional top layer of
+    # 0.004 d that the exact problem cannot hold.  Newton alone tries it (IPOPT took 24 s to find it
+    # infeasible), then the layer is dropped; the two-segment solution has no crossing left
+    from kinetic_bvp.scenes.incline import exact as ex
+    sol = solve_case(CASE, inclination_deg=25.0, holdup=11.0, chain_constant=0.42, bumpiness=1.25)
+    assert sol.converged and sol.segments == [2, 1], sol.message
+    first, second = sol.stats["topology_passes"]
+    assert first["segments"] == [2, 1, 0] and 1.0 - first["interfaces"][-1] < ex.THIN_LAYER
+    assert first["method"] == "newton" and first["status"] != "success"
+    assert second["segments"] == [2, 1] and second["status"] == "success"

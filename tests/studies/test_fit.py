@@ -15,8 +15,7 @@ from kinetic_bvp.studies import fit
 from kinetic_bvp.studies.runner import solver_for
 
 TRUE = {"chain_constant": 0.42, "bumpiness": 1.25}
-BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3",
-        "model": {"branch_width": 0.01, "chain_width": 0.02}}     # the fit needs the smoothed switch (docs/fit.md)
+BASE = {"restitution": 0.60, "chain_constant": 0.50, "bumpiness": "pi/3"}     # exact interfaces (the default)
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
@@ -81,6 +80,45 @@ def test_recovers_known_parameters_within_the_reported_uncertainty(synthetic, tm
     assert res["rms_rel_error_U_fit"] < 0.03 < res["rms_rel_error_U_start"]
     assert (out / "points.csv").read_text().count("\n") == len(synthetic) + 1
     assert (out / "fit.png").stat().st_size > 10000
+
+
+def test_starts_are_the_initial_values_then_halton_points_of_the_bounds():
+    spec = fit.resolve_fit_spec(_spec([{"inclination_deg": 25, "holdup": 5, "U": 1.0, "U_sigma": 0.1}],
+                                      fit={"starts": 4}))
+    got = [(v["chain_constant"], v["bumpiness"]) for v in fit.start_values(spec)]
+    # van der Corput in base 2 (1/2, 1/4, 3/4) for c in [0.2, 1.0], base 3 (1/3, 2/3, 1/9) for psi in [0.5, 1.5]
+    want = [(0.5, math.pi / 3), (0.6, 0.5 + 1 / 3), (0.4, 0.5 + 2 / 3), (0.8, 0.5 + 1 / 9)]
+    assert np.allclose(got, want, rtol=1e-14)
+    # or listed: the initial values, then each listed start (free parameters not listed keep theirs)
+    listed = fit.resolve_fit_spec(_spec([{"inclination_deg": 25, "holdup": 5, "U": 1.0, "U_sigma": 0.1}],
+                                        fit={"starts": [{"bumpiness": 0.9}, {"chain_constant": 0.3, "bumpiness": 1.2}]}))
+    got = [(v["chain_constant"], v["bumpiness"]) for v in fit.start_values(listed)]
+    assert np.allclose(got, [(0.5, math.pi / 3), (0.5, 0.9), (0.3, 1.2)], rtol=1e-14)
+    pt = [{"inclination_deg": 25, "holdup": 5, "U": 1.0, "U_sigma": 0.1}]
+    _error(_spec(pt, fit={"starts": [{"bumpines": 0.9}]}), r"fit.starts\[0\].bumpines.*bumpiness")
+    _error(_spec(pt, fit={"starts": [{"bumpiness": 1.55}]}), r"fit.starts\[0\].bumpiness = 1.55 is outside .*\[0.5, 1.5\]")
+    _error(_spec(pt, fit={"starts": [{"restitution": 0.7}]}), r"unknown key 'fit.starts\[0\].restitution'")
+    _error(_spec(pt, fit={"starts": [0.3]}), r"fit.starts\[0\] = 0.3 must map free parameters")
+    _error(_spec([{"inclination_deg": 25, "holdup": 5, "U": 1.0, "U_sigma": 0.1}],
+                 fit={"starts": 2, "approach": "homotopy"}), "fit.starts = 2 needs fit.approach")
+    _error(_spec([{"inclination_deg": 25, "holdup": 5, "U": 1.0, "U_sigma": 0.1}], fit={"starts": 0}),
+           "fit.starts")
+
+
+def test_a_fit_from_several_starts_goes_on_from_the_lowest_chi2(synthetic):
+    spec = fit.resolve_fit_spec(_spec(synthetic[:4], fit={"starts": 3}))
+    res = fit.run_fit(spec, None, echo=None)
+    assert res["outcome"] == "converged", res["message"]
+    starts = res["starts"]
+    assert [r["start"] for r in starts] == [0, 1, 2] and all(r["reached"] for r in starts)
+    assert [r["initial"] for r in starts] == [{k: v[k] for k in TRUE} for v in fit.start_values(spec)]
+    chosen = [r for r in starts if r["chosen"]]
+    assert len(chosen) == 1 and chosen[0]["chi2"] == min(r["chi2"] for r in starts)
+    assert res["passes"][0]["levenberg_marquardt"]["start"] == chosen[0]["start"]
+    for name, true in TRUE.items():
+        p = res["parameters"][name]
+        assert abs(p["value"] - true) <= 3 * p["std"], (name, p, true)
+    assert "<- the fit" in fit.report_text(res)
 
 
 def test_a_fit_that_hits_a_bound_says_so(synthetic):

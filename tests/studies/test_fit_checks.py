@@ -413,8 +413,9 @@ def test_one_point_cannot_identify_two_parameters(truth):
     assert st["dof"] == -1 and st["condition_number"] is None       # infinite: written as null
     assert all(q["std"] is None and q["std_scaled"] is None for q in res["parameters"].values())
     assert "correlation" not in res and "covariance" not in res
-    # one equation, two unknowns: the verified flow matches the measured U
-    assert abs(res["points"][0]["residual_U_fit"]) < 1e-3
+    # one equation, two unknowns: the verified flow matches the measured U (sigma is 1 % of U; the
+    # verified re-solve differs from the NLP's discrete flow by its discretisation error, ~1e-5 of U)
+    assert abs(res["points"][0]["residual_U_fit"]) < 1e-2
     assert "total_s" in res["timings"] and res["timings"]["total_s"] <= run.wall
 
 
@@ -527,8 +528,8 @@ def test_fit_intervals_moves_every_case_to_that_mesh(truth, monkeypatch):
     assert [st.fun.N for st in states] == [12, 12]
     for st, s in zip(states, sols):
         assert abs(st.vals[1] / s.U - 1) < 1e-2            # the same flow on a coarser mesh
-    monkeypatch.setattr(solver, "solve_on_mesh", lambda *a, **k: (None, None, {"success": False,
-                                                                              "status": "test"}))
+    monkeypatch.setattr(solver.workspace, "solve_on_mesh", lambda *a, **k: (None, None, {"success": False,
+                                                                                        "status": "test"}))
     with pytest.raises(RuntimeError, match="could not be moved to a mesh of 12 intervals"):
         fit.case_states(solver, spec, sols[:2])
 
@@ -538,15 +539,16 @@ def test_refresh_mesh_refines_only_a_mesh_whose_defect_is_too_large(truth):
     pts = _points(truth, ["holdup"])
     spec = fit.resolve_fit_spec(_spec(pts, base=dict(BASE, **TRUE)))
     (state,) = fit.case_states(solver, spec, sols[:1])
-    err0 = fit._defect(solver, state.fun, state.H, state.theta)
+    ws = fit.system(solver, state)
+    err0 = fit._defect(ws, state.fun, state.p, state.theta)
     assert err0.max() <= solver.numerics.defect_tol
-    fun, H = fit.refresh_mesh(solver, state)                    # within 10 x defect_tol: unchanged
-    assert fun is state.fun and H == state.H
+    fun, p = fit.refresh_mesh(solver, state)                    # within 10 x defect_tol: unchanged
+    assert fun is state.fun and p[0] == state.H
     # a tolerance below the defect: re-equidistributed (N, then 2N, 4N), the defect reduced
-    fun, H = fit.refresh_mesh(solver, state, factor=0.5 * err0.max() / solver.numerics.defect_tol)
+    fun, p = fit.refresh_mesh(solver, state, factor=0.5 * err0.max() / solver.numerics.defect_tol)
     assert fun is not state.fun and fun.N in (state.fun.N, 2 * state.fun.N, 4 * state.fun.N)
-    assert fit._defect(solver, fun, H, state.theta).max() < err0.max()
-    assert abs(H / state.H - 1) < 1e-4
+    assert fit._defect(ws, fun, p, state.theta).max() < err0.max()
+    assert abs(p[0] / state.H - 1) < 1e-4
 
 
 def test_depth_newton_falls_back_to_the_proportional_update_without_a_derivative(truth, monkeypatch):

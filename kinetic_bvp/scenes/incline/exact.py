@@ -63,6 +63,11 @@ class Stacked(NamedTuple):
 # ----------------------------------------------------------------------------------------------
 # Exact interfaces in the incline solver (the default: model.branch_width = 0)
 
+#: A segment thinner than this fraction of the depth is a layer about to vanish: the first solve of
+#: a topology with one is Newton's alone and, failing, drops it; such a layer that a solve asks for and
+#: then loses is reported as a pinned switch (:func:`sharpen`, :func:`continue_exact`).
+THIN_LAYER = 1e-3
+
 #: The label of a segment: the branch of the constitutive relations and, with the chain-length rule
 #: sharp (model.chain_width = 0), its side of that rule.  Label 1 is the dense branch with L = d
 #: when the chain rule is sharp, and the dense branch with the rule as configured otherwise.
@@ -357,10 +362,15 @@ def sharpen(solver, theta, comp, max_passes: int = 3):
         mesh = graded_mesh(nm.intervals, nm.grading)
         start = stack(profile, mesh, ws.collocation(nm.intervals).tau, ends, 6)
         p0 = np.array([H0] + list(ifaces) + (solver.interfaces.pinned_unknowns(0.5, theta) if pin else []))
-        # the pinned try that comes first is Newton's alone: where it fails the classical reading follows
-        fun, p, st = _refined(solver, ws, theta, mesh, start, p0, "newton" if tried_pin_first and best is None else "auto")
+        thinnest = int(np.argmin(np.diff(ends)))
+        thin = len(labels) > 1 and np.diff(ends)[thinnest] < THIN_LAYER
+        # the pinned try that comes first is Newton's alone (where it fails the classical reading
+        # follows), and so is a topology with a layer thinner than THIN_LAYER (where it fails the
+        # layer is dropped: IPOPT spent 24 s to find such a problem infeasible at 25 deg, hold-up 11)
+        fun, p, st = _refined(solver, ws, theta, mesh, start, p0,
+                              "newton" if (tried_pin_first and best is None) or thin else "auto")
         passes.append({"segments": [int(b) for b in labels], "interfaces": [float(v) for v in ifaces],
-                       "pinned_base": pin, "status": st["status"]})
+                       "pinned_base": pin, "status": st["status"], "method": st.get("method")})
         last = st
         m = len(labels)
         if not st["success"]:
@@ -368,6 +378,8 @@ def sharpen(solver, theta, comp, max_passes: int = 3):
             # switch has left the flow there; solve again without it.  A collisional base layer
             # that vanishes leaves the base pinned at the switch (exact.pinned_base_conditions)
             gone = np.where(np.diff(np.concatenate([[0.0], np.asarray(p[1:m], float), [1.0]])) <= 0)[0]
+            if thin and len(gone) == 0:
+                gone = np.array([thinnest])
             if pin and tried_pin_first and best is None:
                 pin, tried_pin_first = False, False          # no pinned solution: the classical reading
                 labels, ifaces = classic
@@ -388,11 +400,11 @@ def sharpen(solver, theta, comp, max_passes: int = 3):
             pin = False                  # a collisional base layer after all: the classical reading
         if new_labels in vanished:
             # the layer this solution's switch asks for vanishes when it is solved for: the switch
-            # is pinned at the end of the flow; a layer thinner than 1e-3 of the depth is reported,
+            # is pinned at the end of the flow; a layer thinner than THIN_LAYER of the depth is reported,
             # not resolved
             edge = min([v for v in new_ifaces] + [1.0], key=lambda v: min(v, 1.0 - v))
             thick = min(edge, 1.0 - edge)
-            if thick < 1e-3:
+            if thick < THIN_LAYER:
                 pinned = (f"the switch sits at the {'free surface' if edge > 0.5 else 'base'}: a layer of "
                           f"{thick * float(p[0]):.2g} d there asks for the other side of it and vanishes when "
                           "solved for; it is not resolved (a pinned switch)")
@@ -415,13 +427,26 @@ def sharpen(solver, theta, comp, max_passes: int = 3):
     st = dict(st, topology_passes=passes, continuation_steps=comp.stats.get("continuation_steps"),
               continuation_path=comp.stats.get("continuation_path", []), pinned=pinned,
               pinned_base_weight=float(p[len(labels)]) if pin else None)
-    st["stacked"] = Stacked(tuple(labels), fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin)
-    st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
-    st["segments_text"] = topology_text(labels, ends, float(p[0]), solver.options)
-    sol = Solution.from_segments(theta, whole, ends, labels, float(p[0]), solver, st)
+    sol = stacked_solution(solver, theta, labels, fun, p, pin, st)
     sol.companion = comp
     sol.finalize()
     return sol
+
+
+def stacked_solution(solver, theta, labels, fun, p, pin: bool, st: dict):
+    """The (not yet verified) :class:`Solution` of a solved stacked problem: segments ``labels``,
+    stacked MeshFunction ``fun`` and unknowns ``p`` (pinned base if ``pin``), with its
+    :class:`Stacked` and topology in the stats ``st`` of the solve."""
+    from ...bvp.stacked import unstack
+    from .solution import Solution
+    _, whole, ends = unstack(fun, p, 6, 1)
+    labels, p = tuple(int(b) for b in labels), np.asarray(p, float)
+    st = dict(st, stacked=Stacked(labels, fun, p, st.get("x_scale"), st.get("p_scale"), pin),
+              segments_text=topology_text(labels, ends, float(p[0]), solver.options))
+    st["pinned_base_weight"] = float(p[len(labels)]) if pin else None
+    if st.get("x_scale") is not None:
+        st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
+    return Solution.from_segments(theta, whole, ends, labels, float(p[0]), solver, st)
 
 def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096):
     """Follow an exact-interface solution from sol.theta to theta_to in the exact model itself
@@ -432,7 +457,6 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     vanishing on the way).  Returns (Solution or None, PathResult): None where the path
     stopped, e.g. at a fold of the family (the step fell below ``min_step``)."""
     from ...bvp.stacked import stack, unstack
-    from .solution import Solution
     from .solver import incline_path
     nm = solver.numerics
     path = incline_path(sol.theta, theta_to)
@@ -471,7 +495,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
         if not st["success"] or not ordered(p2):
             lengths = np.diff(np.concatenate([[0.0], np.asarray(pg, float)[1:m], [1.0]]))
             gone = int(np.argmin(lengths))
-            if m > 1 and lengths[gone] < 1e-3:
+            if m > 1 and lengths[gone] < THIN_LAYER:
                 # the predictor shrinks a thin segment to (nearly) nothing: drop it; a collisional
                 # base layer that vanishes leaves the base pinned at the switch (weight 0 there)
                 new, ifaces = drop_segment(lab, list(pa[1:m]), gone)
@@ -510,13 +534,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     if not walk.ok:
         return None, walk
     fun, p, st = walk.state
-    lab, pin = tuple(st["labels"]), st["pin"]
-    pieces, whole, ends = unstack(fun, p, 6, 1)
-    st = dict(st, stacked=Stacked(lab, fun, np.asarray(p, float), st["x_scale"], st["p_scale"], pin),
-              pinned_base_weight=float(p[len(lab)]) if pin else None,
-              segments_text=topology_text(lab, ends, float(p[0]), solver.options), continuation_steps=walk.steps)
-    st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
-    out = Solution.from_segments(path(1.0), whole, ends, lab, float(p[0]), solver, st)
+    out = stacked_solution(solver, path(1.0), st["labels"], fun, p, st["pin"],
+                           dict(st, continuation_steps=walk.steps))
     out.finalize()
     return out, walk
 

@@ -86,14 +86,25 @@ def depth_integrals(col: Collocation, w, h, xs, ps, nu_singular: float, transfor
     return H, U, q
 
 
-def velocity_segments(col: Collocation, w, h, xs):
-    """int of u over each mesh interval in t (1 x N, sums to U): the same quadrature, linear in w."""
+def velocity_segments(col: Collocation, w, h, xs, ps=None):
+    """int of u over each mesh interval in t (1 x N, sums to U): the same quadrature.  For a stacked
+    problem (exact interfaces, m segments; ``ps`` the scales of its unknowns) the sum over the
+    segments of L_j times the integral of u_j over the interval in s; linear in w on one mesh."""
     nx, N, K = col.bvp.n_x, col.N, col.K
+    m = nx // 6
     xg, wg = np.polynomial.legendre.leggauss(K + 3)
-    qw = (0.5 * wg) @ lagrange_basis(col.tau, 0.5 * (xg + 1.0))         # K+1 weights
+    qw = ca.DM((0.5 * wg) @ lagrange_basis(col.tau, 0.5 * (xg + 1.0))).T    # 1 x (K+1) weights
     Z = ca.reshape(w[:N * col.block], nx, N * (K + 1))
-    nodes = ca.reshape(Z[1, :], K + 1, N) * xs[1]
-    return ca.mtimes(ca.DM(qw).T, nodes) * ca.DM(np.asarray(h, float)).T
+    if m == 1:
+        ends = [0.0, 1.0]
+    else:
+        P = w[N * col.block + nx:] * ps
+        ends = [0.0] + [P[k] for k in range(1, m)] + [1.0]
+    out = 0.0
+    for j in range(m):
+        seg = ca.mtimes(qw, ca.reshape(Z[6 * j + 1, :], K + 1, N) * xs[6 * j + 1])
+        out = out + (seg if m == 1 else (ends[j + 1] - ends[j]) * seg)
+    return out * ca.DM(np.asarray(h, float)).T
 
 
 def _functions(solver, col: Collocation) -> dict:
