@@ -16,9 +16,10 @@ Formulation of a point (the data decide):
   unknown (nuisance) of the case and (H - H_meas)/H_sigma enters the objective.
 
 The NLP: one decision vector per case, w_i (the scaled collocation unknowns of
-:class:`~kinetic_bvp.bvp.collocation.Collocation`, with H), the hold-up factor a_i if the
+:class:`~kinetic_bvp.bvp.collocation.Collocation`, with H; with exact interfaces, the default, those
+of the stacked problem of the case's segments, with the interface heights), the hold-up factor a_i if the
 hold-up is unknown, and the running integrals c_i of u over the mesh intervals
-(c_i,k - c_i,k-1 = int_interval u dt: the depth average U_i = c_i,N is a lifted
+(c_i,k - c_i,k-1 = int_interval u dt, summed over the segments: the depth average U_i = c_i,N is a lifted
 variable, so no constraint row is dense in w_i and the objective's Hessian is
 diagonal); the free parameters beta are shared.  Constraints: Collocation.g_fun(w_i, P_i)
 with the free entries of theta_i replaced by beta (MX), the quadrature recursion
@@ -643,16 +644,16 @@ def _defect(ws, fun, p, theta):
     return relative_defect(fun, lambda X: ws.rhs(X, p, theta), xs)[0]
 
 
-def _solve_on_state(solver, theta, state: CaseState):
-    """The case at theta from ``state``: Newton on its mesh and system from the tangent predictor,
-    as a :class:`CaseState` without sensitivities (None on failure).  With exact interfaces, a
+def _solve_on_state(solver, theta, state: CaseState, holdup: float):
+    """The case at theta (its hold-up ``holdup``) from ``state``: Newton on its mesh and system from
+    the tangent predictor, as a :class:`CaseState` without sensitivities (None on failure).  With exact interfaces, a
     solve that leaves the state's segments (a thin layer vanishing, a new crossing) is followed
     instead in the exact model from the state (:meth:`InclineSolver.continue_exact`, which
     changes the topology on the way); the returned state then has the new segments and mesh."""
     ws = system(solver, state)
     start, pg = tangent_predictor(ws, state.fun, state.p, state.theta, theta)
     fun, p, st = ws.solve_on_mesh(theta, state.fun.mesh, start, pg, method="newton")
-    new = state.moved(fun, p, theta, state.holdup)
+    new = state.moved(fun, p, theta, holdup)
     if st["success"] and same_topology(solver, new):
         return new
     if state.labels is None:
@@ -681,17 +682,16 @@ def solve_state(solver, spec: FitSpec, pt: Point, params: dict, state: CaseState
     """The case at ``params`` from ``state``; a point with its depth imposed gets the hold-up
     that gives its H (Newton on the hold-up, dH/d(hold-up) from the IFT sensitivities).  None on failure."""
     theta = spec.theta(pt, params, holdup)
-    new = _solve_on_state(solver, theta, state)
+    new = _solve_on_state(solver, theta, state, holdup)
     for _ in range(8):
         if new is None:
             return None
-        new.holdup = holdup
         vals, J, _ = sens.mesh_jacobian(solver, new.fun, new.H, theta, new.stacked)
         if pt.mode != "depth" or abs(new.H - pt.H) <= 1e-11 * pt.H:
             return new.moved(new.fun, new.p, theta, holdup, vals, J)
         holdup = holdup - (new.H - pt.H) / J[0, HOLDUP_INDEX]
         theta = spec.theta(pt, params, holdup)
-        new = _solve_on_state(solver, theta, new)
+        new = _solve_on_state(solver, theta, new, holdup)
     return None
 
 
