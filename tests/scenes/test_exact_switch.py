@@ -182,3 +182,14 @@ def test_a_layer_thinner_than_thin_layer_is_tried_by_newton_alone_then_dropped()
     assert first["segments"] == [2, 1, 0] and 1.0 - first["interfaces"][-1] < ex.THIN_LAYER
     assert first["method"] == "newton" and first["status"] != "success"
     assert second["segments"] == [2, 1] and second["status"] == "success"
+
+
+def test_an_exact_solution_that_fails_reintegration_is_solved_again_on_the_halved_stacked_mesh():
+    # 25 deg, hold-up 100: on 50 intervals per segment the defect passes (6e-4 < 1e-3) but the RK4
+    # re-integration of the 169-d dense segment misses by 1.7e-2; with every interval of the stacked
+    # mesh halved it verifies (as the single-mesh solver does with an unverified solution)
+    sol = solve_case(CASE, inclination_deg=25.0, holdup=100.0)
+    assert sol.converged and sol.segments == [2, 1, 0], sol.message
+    sizes = [h[0] for h in sol.stats["history"]]
+    assert sizes[-1] == 2 * sizes[-2] and sol.stats["stacked"].fun.N == sizes[-1]
+    assert sol.checks.reintegration < 1e-4 and sol.stats["topology_passes"][-1]["segments"] == [2, 1, 0]

@@ -430,7 +430,7 @@ def sharpen(solver, theta, comp, max_passes: int = 3):
     sol = stacked_solution(solver, theta, labels, fun, p, pin, st)
     sol.companion = comp
     sol.finalize()
-    return sol
+    return solver._refine_unverified(theta, sol, sol.stats)
 
 
 def stacked_solution(solver, theta, labels, fun, p, pin: bool, st: dict):
@@ -537,7 +537,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     out = stacked_solution(solver, path(1.0), st["labels"], fun, p, st["pin"],
                            dict(st, continuation_steps=walk.steps))
     out.finalize()
-    return out, walk
+    return solver._refine_unverified(path(1.0), out, out.stats), walk
 
 def _refined(solver, ws, theta, mesh, start, p0, method: str = "auto"):
     """Solve a stacked problem on ``mesh`` from ``start`` and refine it on its defect (as

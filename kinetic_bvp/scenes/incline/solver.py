@@ -549,24 +549,36 @@ class InclineSolver:
             return sol
         tried = []
         for _ in range(max_halvings):
-            fun, H = sol.fun, sol.H
+            # with exact interfaces the stacked problem's mesh is halved (every segment's)
+            sk = sol.stats.get("stacked") if getattr(sol, "segments", None) is not None else None
+            fun = sol.fun if sk is None else sk.fun
             if 2 * fun.N > self.numerics.max_intervals:
                 tried.append(f"not past numerics.max_intervals = {self.numerics.max_intervals}")
                 break
             if self._deadline is not None and time.perf_counter() > self._deadline:
                 tried.append("skipped: time limit reached")
                 break
-            split = halved(fun.mesh)
-            f2, H2, st2 = self.solve_on_mesh(theta, split, fun, H, method="newton")
+            if sk is None:
+                f2, H2, st2 = self.solve_on_mesh(theta, halved(fun.mesh), fun, sol.H, method="newton")
+                p2 = [H2]
+            else:
+                f2, p2, st2 = self.interfaces.workspace(sk.labels, sk.pinned).solve_on_mesh(
+                    theta, halved(fun.mesh), fun, sk.p, method="newton")
             tried.append(f"{2 * fun.N} intervals: {st2['status']}")
             if not st2["success"]:
                 break
+            keep = {k: st[k] for k in ("topology_passes", "pinned", "segments_text") if k in st}
             st2 = dict(st2, iterations_total=st.get("iterations_total", 0) + st2["iterations"],
                        history=list(st.get("history", [])) + [(2 * fun.N, st2["method"], st2["status"],
                                                                  st2["iterations"])],
                        continuation_steps=st.get("continuation_steps", 0),
-                       continuation_path=st.get("continuation_path", []))
-            new = Solution.from_mesh(theta, f2, H2, self, st2)
+                       continuation_path=st.get("continuation_path", []), **keep)
+            if sk is None:
+                new = Solution.from_mesh(theta, f2, float(p2[0]), self, st2)
+            else:
+                from .exact import stacked_solution
+                new = stacked_solution(self, theta, sk.labels, f2, p2, sk.pinned, st2)
+                new.companion = sol.companion
             new.finalize()
             sol, st = new, st2
             if new.converged:
