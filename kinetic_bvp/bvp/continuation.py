@@ -6,7 +6,7 @@ perturbations).  :func:`follow` steps in s: each step is predicted (:func:`tange
 the implicit-function-theorem tangent, or the previous solution itself) and corrected by the
 nonlinear solve of :class:`~kinetic_bvp.bvp.newton.Workspace`; the step grows after an easy step
 and halves after a failure (the step is rejected), and the path stops below ``min_step``.
-Pseudo-arclength continuation through folds (issue 15) extends this module.
+Pseudo-arclength continuation through folds, and fold location, are :mod:`kinetic_bvp.bvp.arclength`.
 
 .. [1] U. M. Ascher, R. M. M. Mattheij, R. D. Russell, *Numerical Solution of Boundary Value
        Problems for Ordinary Differential Equations*, SIAM, 1995.

@@ -1,0 +1,379 @@
+"""Pseudo-arclength continuation of a collocation system in one parameter, folds detected and located.
+
+The discrete problem of :class:`~kinetic_bvp.bvp.collocation.Collocation` on a fixed mesh is
+g(w, lambda) = 0, n equations in the n scaled unknowns w and one parameter lambda = theta[k]
+(any component of the problem's parameter vector).  Its solutions form curves; natural-parameter
+continuation (:mod:`kinetic_bvp.bvp.continuation`) stops where a curve turns back in lambda (a
+fold, dg/dw singular).  Here the curve is followed in its arclength s ([1]_ Sec. 10.2, [2]_):
+
+* predictor z + ds t along the unit tangent t of z = (w, lambda / lambda_scale), which solves
+  [dg/dw, dg/dlambda; t_prev^T] t = [0; 1] (the bordered system, non-singular at a fold);
+* corrector: Newton on [g(z); t^T (z - z_pred)] = 0 (the same bordered Jacobian);
+* step control: ds grows after an easy corrector, halves after a failed one, within
+  [ds_min, ds_max];
+* a **fold** is a sign change of the lambda-component of t between two points; a **branch
+  point** a sign change of det of the bordered Jacobian (its determinant keeps its sign
+  through a fold, [1]_ Sec. 10.2);
+* a fold is **located** by Newton on the minimally augmented system [g; sigma] = 0 ([3]_):
+  sigma from the bordered system [J, b; c^T, 0][v; sigma] = [0; 1], with b and c the left and
+  right null vectors of the last iterate, and its gradient -psi^T (d/dz)(J v) (psi the adjoint
+  solution) by CasADi's automatic differentiation; quadratic convergence, no second-order
+  system of size 2n as in the Moore-Spence extension.
+
+The linear algebra is scipy's sparse LU (``splu``) on the bordered block-banded Jacobian.
+The mesh is the start solution's along the whole branch (the curve of the discrete problem on
+that mesh; :func:`follow_branch` reports the defect where it ends, and a fold located on it is
+the discrete problem's fold, converging with the mesh at the scheme's order).
+
+.. [1] U. M. Ascher, R. M. M. Mattheij, R. D. Russell, *Numerical Solution of Boundary Value
+       Problems for Ordinary Differential Equations*, SIAM, 1995.
+.. [2] H. B. Keller, "Numerical solution of bifurcation and nonlinear eigenvalue problems",
+       in *Applications of Bifurcation Theory*, Academic Press, 1977.
+.. [3] W. Govaerts, *Numerical Methods for Bifurcations of Dynamical Equilibria*, SIAM, 2000, Ch. 4
+       (the minimally augmented system of a fold).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .mesh import MeshFunction
+
+
+@dataclass
+class BranchPoint:
+    """One point of a branch: the parameter, the solution and the tangent's parameter component."""
+
+    lam: float
+    fun: MeshFunction
+    p: np.ndarray
+    t_lam: float              # d(lambda / lambda_scale)/ds: its sign says which way lambda moves
+    det_sign: int             # sign of det of the bordered Jacobian
+    s: float                  # arclength from the start
+
+
+@dataclass
+class Fold:
+    """A located fold: lambda*, the solution there, and how well it was located."""
+
+    lam: float
+    fun: MeshFunction
+    p: np.ndarray
+    iterations: int
+    residual: float           # max |g| at the fold
+    sigma: float              # the test function there (0 at a fold)
+    null_vector: np.ndarray   # the right null vector v of dg/dw (scaled variables, unit length)
+    converged: bool
+    message: str = ""
+
+
+@dataclass
+class Branch:
+    """The outcome of :func:`follow_branch`."""
+
+    points: list
+    folds: list = field(default_factory=list)          # located Fold objects, in the order met
+    branch_points: list = field(default_factory=list)  # indices i: det changes sign between i - 1 and i
+    status: str = "ok"
+    message: str = ""
+
+    @property
+    def lams(self) -> np.ndarray:
+        return np.array([q.lam for q in self.points])
+
+
+class _System:
+    """The scaled collocation system of ``ws`` on one mesh with lambda = theta[k] free."""
+
+    def __init__(self, ws, fun: MeshFunction, p, theta, k: int, lam_scale: float):
+        self.ws, self.k, self.mesh = ws, int(k), np.asarray(fun.mesh, float)
+        self.col = col = ws.collocation(fun.N)
+        vals = col.start_values(fun, fun.mesh)
+        self.xs, self.ps = col.scales(vals, p, ws.policy.scale_floor)
+        self.h = np.diff(self.mesh)
+        self.theta = np.asarray(theta, float).copy()
+        self.lam_scale = float(lam_scale)
+        self.w0 = col.encode(vals, p, self.xs, self.ps)
+        self._jac = col.jac_g_fun()
+        self._dth = col.theta_jacobian()
+        self._sig = None
+
+    def P(self, lam: float) -> np.ndarray:
+        th = self.theta.copy()
+        th[self.k] = lam
+        return self.col.parameters(th, self.h, self.xs, self.ps)
+
+    def jac(self, w, lam):
+        """(J as scipy CSC, g, dg/dlambda) at (w, lambda)."""
+        import scipy.sparse as sps
+        P = self.P(lam)
+        J, g = self._jac(w, P)
+        J = ca.DM(J)
+        colind, row = J.sparsity().get_ccs()
+        Js = sps.csc_matrix((np.array(J.nonzeros()), np.array(row), np.array(colind)), shape=J.shape)
+        gl = np.array(self._dth(w, P)[:, self.k]).ravel()
+        return Js, np.array(g).ravel(), gl
+
+    def decode(self, w):
+        return self.col.decode(w, self.mesh, self.xs, self.ps)
+
+    def sigma_gradient(self):
+        """(w, P, v, psi) -> (d/dw, d/dtheta_k) of psi^T (dg/dw) v (MX, by AD; built once)."""
+        if self._sig is None:
+            col = self.col
+            w, P = ca.MX.sym("w", col.n_w), ca.MX.sym("P", col.n_par)
+            v, psi = ca.MX.sym("v", col.n_w), ca.MX.sym("psi", col.n_w)
+            e = ca.dot(psi, ca.jtimes(col.g_fun(w, P), w, v))
+            self._sig = ca.Function("fold_sigma_gradient", [w, P, v, psi],
+                                    [ca.gradient(e, w), ca.gradient(e, P)[self.k]])
+        return self._sig
+
+
+def _bordered(J, col_right, row_bottom, corner: float):
+    import scipy.sparse as sps
+    return sps.bmat([[J, sps.csc_matrix(np.asarray(col_right, float).reshape(-1, 1))],
+                     [sps.csr_matrix(np.asarray(row_bottom, float).reshape(1, -1)),
+                      sps.csc_matrix(np.array([[float(corner)]]))]], format="csc")
+
+
+def _perm_parity(perm: np.ndarray) -> int:
+    seen = np.zeros(len(perm), bool)
+    parity = 1
+    for i in range(len(perm)):
+        if not seen[i]:
+            j, n = i, 0
+            while not seen[j]:
+                seen[j] = True
+                j = perm[j]
+                n += 1
+            if n % 2 == 0:
+                parity = -parity
+    return parity
+
+
+def _lu(A):
+    """(splu of A, sign of det A)."""
+    from scipy.sparse.linalg import splu
+    lu = splu(A)
+    d = lu.U.diagonal()
+    sign = int(np.prod(np.sign(d))) * _perm_parity(lu.perm_r) * _perm_parity(lu.perm_c)
+    return lu, sign
+
+
+def _tangent(sysm: _System, w, lam, t_prev):
+    """Unit tangent (dw, dlambda/lambda_scale) continuing t_prev, and the sign of det."""
+    J, g, gl = sysm.jac(w, lam)
+    A = _bordered(J, gl / sysm.lam_scale, t_prev[:-1], t_prev[-1])
+    lu, sign = _lu(A)
+    rhs = np.zeros(A.shape[0])
+    rhs[-1] = 1.0
+    t = lu.solve(rhs)
+    return t / np.linalg.norm(t), sign
+
+
+def _correct(sysm: _System, w, lam, t, z_pred, tol: float, max_iter: int):
+    """Newton on [g; t^T (z - z_pred)] = 0 from (w, lambda); (w, lambda, iterations, ok)."""
+    for it in range(1, max_iter + 1):
+        J, g, gl = sysm.jac(w, lam)
+        if not np.all(np.isfinite(g)):
+            return w, lam, it, False
+        z = np.append(w, lam / sysm.lam_scale)
+        r = np.append(g, t @ (z - z_pred))
+        try:
+            lu, _ = _lu(_bordered(J, gl / sysm.lam_scale, t[:-1], t[-1]))
+            dz = -lu.solve(r)
+        except RuntimeError:          # singular
+            return w, lam, it, False
+        w, lam = w + dz[:-1], lam + dz[-1] * sysm.lam_scale
+        if np.max(np.abs(dz)) <= tol * max(1.0, np.max(np.abs(z))) and np.max(np.abs(g)) <= 1e3 * tol:
+            _, g2, _ = sysm.jac(w, lam)
+            if np.all(np.isfinite(g2)) and np.max(np.abs(g2)) <= tol:
+                return w, lam, it, True
+    return w, lam, max_iter, False
+
+
+def follow_branch(ws, fun: MeshFunction, p, theta, k: int, lam_stop=None, direction: int = 1,
+                  ds: float = 0.05, ds_min: float = 1e-6, ds_max: float = 0.5, max_steps: int = 200,
+                  lam_scale: float | None = None, tol: float = 1e-10, max_iter: int = 8,
+                  locate: bool = True, stop_at_fold: int | None = None) -> Branch:
+    """Follow the solution ``fun`` (unknowns ``p``) of ``ws`` at ``theta`` along its branch in
+    lambda = theta[k] by pseudo-arclength continuation (module docstring).
+
+    ``direction`` +1 / -1: the side the first step takes lambda to.  ``lam_stop``: a (lo, hi)
+    interval; the branch is followed until lambda leaves it (the last point is on its edge), or
+    for ``max_steps`` steps.  ``ds``: the first step in the scaled arclength
+    (||dw||^2 + (dlambda / lambda_scale)^2, w the solver's scaled unknowns; ``lam_scale``
+    default max(|lambda_0|, 1)).  Every fold met is located (:func:`locate_fold`) if ``locate``;
+    ``stop_at_fold``: stop after that many folds.  Returns a :class:`Branch`.
+    """
+    lam0 = float(np.asarray(theta, float)[k])
+    sysm = _System(ws, fun, p, theta, k, lam_scale or max(abs(lam0), 1.0))
+    w, lam = sysm.w0.copy(), lam0
+    # the first tangent: bordered with e_lambda, oriented to ``direction``
+    e = np.zeros(len(w) + 1)
+    e[-1] = 1.0
+    t, sign = _tangent(sysm, w, lam, e)
+    if np.sign(t[-1]) != np.sign(direction):
+        t = -t
+    f0, p0 = sysm.decode(w)
+    out = Branch(points=[BranchPoint(lam, f0, p0, float(t[-1]), sign, 0.0)])
+    s_total = 0.0
+    lo, hi = (-math.inf, math.inf) if lam_stop is None else (float(min(lam_stop)), float(max(lam_stop)))
+    for _ in range(max_steps):
+        z = np.append(w, lam / sysm.lam_scale)
+        z_pred = z + ds * t
+        w2, lam2, iters, ok = _correct(sysm, z_pred[:-1].copy(), z_pred[-1] * sysm.lam_scale, t, z_pred,
+                                       tol, max_iter)
+        if not ok:
+            ds *= 0.5
+            if ds < ds_min:
+                out.status, out.message = "step too small", (
+                    f"the corrector failed for steps down to {ds_min:g} at lambda = {lam:.10g}")
+                return out
+            continue
+        t2, sign2 = _tangent(sysm, w2, lam2, t)
+        s_total += ds
+        f2, p2 = sysm.decode(w2)
+        out.points.append(BranchPoint(lam2, f2, p2, float(t2[-1]), sign2, s_total))
+        if sign2 != out.points[-2].det_sign:
+            out.branch_points.append(len(out.points) - 1)
+        if np.sign(t2[-1]) != np.sign(t[-1]) and locate:
+            a, b = out.points[-2], out.points[-1]
+            start = a if abs(a.t_lam) < abs(b.t_lam) else b
+            fold = locate_fold(ws, start.fun, start.p, _with(theta, k, start.lam), k, tol=tol,
+                               guess_null=(t if start is a else t2)[:-1], sysm=sysm)
+            out.folds.append(fold)
+            if stop_at_fold is not None and len(out.folds) >= stop_at_fold:
+                out.status = "fold"
+                return out
+        w, lam, t = w2, lam2, t2
+        ds = min(ds_max, ds * (1.5 if iters <= 3 else 1.0 if iters <= 5 else 0.5))
+        if not lo <= lam <= hi:
+            out.status = "left the interval"
+            return out
+    out.status = "too many steps"
+    return out
+
+
+def _with(theta, k, lam):
+    th = np.asarray(theta, float).copy()
+    th[k] = lam
+    return th
+
+
+def _null_guesses(J, guess=None):
+    """Unit right and left near-null vectors of J: two steps of inverse iteration (from ``guess``
+    for the right one, else a fixed pseudo-random vector), which near a fold converge fast to the
+    singular directions; the guess itself if J cannot be factorised."""
+    from scipy.sparse.linalg import splu
+    n = J.shape[0]
+    r0 = np.asarray(guess, float) if guess is not None else np.random.default_rng(0).standard_normal(n)
+    l0 = np.random.default_rng(1).standard_normal(n)
+    try:
+        lu = splu(J.tocsc())
+        for _ in range(2):
+            r0, l0 = lu.solve(r0 / np.linalg.norm(r0)), lu.solve(l0 / np.linalg.norm(l0), trans="T")
+    except RuntimeError:
+        pass
+    return r0 / np.linalg.norm(r0), l0 / np.linalg.norm(l0)
+
+
+def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max_iter: int = 20,
+                guess_null=None, sysm: _System | None = None) -> Fold:
+    """The fold of the discrete problem in lambda = theta[k] near the solution ``fun``: Newton on
+    the minimally augmented system [g(w, lambda); sigma(w, lambda)] = 0 (module docstring),
+    from ``fun`` at ``theta`` (on its mesh).  ``guess_null``: a start for the right null vector
+    (the w-part of the branch tangent near the fold; default: from the smallest pivot)."""
+    if sysm is None:
+        sysm = _System(ws, fun, p, theta, k, max(abs(float(theta[k])), 1.0))
+        w = sysm.w0.copy()
+    else:
+        w = sysm.col.encode(sysm.col.start_values(fun, sysm.mesh), p, sysm.xs, sysm.ps)
+    lam = float(np.asarray(theta, float)[k])
+    n = len(w)
+    J, _, _ = sysm.jac(w, lam)
+    c, b = _null_guesses(J, guess_null)
+    grad = sysm.sigma_gradient()
+    sigma, res, v = math.nan, math.nan, c
+    for it in range(1, max_iter + 1):
+        J, g, gl = sysm.jac(w, lam)
+        Ab = _bordered(J, b, c, 0.0)
+        lu, _ = _lu(Ab)
+        rhs = np.zeros(n + 1)
+        rhs[-1] = 1.0
+        vs = lu.solve(rhs)
+        v, sigma = vs[:n], vs[n]
+        psis = lu.solve(rhs, trans="T")
+        psi = psis[:n]
+        gw, glam = (np.array(x).ravel() for x in grad(w, sysm.P(lam), v, psi))
+        # sigma_z = -psi^T (d/dz)(J v)
+        A = _bordered(J, gl, -gw, -float(glam[0]))
+        dz = -_lu(A)[0].solve(np.append(g, sigma))
+        w, lam = w + dz[:-1], lam + dz[-1]
+        res = float(np.max(np.abs(g)))
+        # the bordering vectors follow the null vectors (keeps the bordered system well conditioned)
+        c = v / np.linalg.norm(v)
+        b = psi / np.linalg.norm(psi)
+        if np.max(np.abs(dz[:-1])) <= tol * max(1.0, np.max(np.abs(w))) and abs(dz[-1]) <= tol * max(1.0, abs(lam)):
+            _, g2, _ = sysm.jac(w, lam)
+            f, pp = sysm.decode(w)
+            return Fold(lam, f, pp, it, float(np.max(np.abs(g2))), float(sigma), c, True,
+                        f"fold located in {it} Newton steps")
+    f, pp = sysm.decode(w)
+    return Fold(lam, f, pp, max_iter, res, float(sigma), c, False,
+                f"the minimally augmented Newton did not converge in {max_iter} steps "
+                f"(last |g| = {res:.2e}, sigma = {sigma:.2e})")
+
+
+@dataclass
+class Junction:
+    """The point of a branch where an unknown parameter takes a given value (:func:`locate_where`)."""
+
+    lam: float
+    fun: MeshFunction
+    p: np.ndarray
+    iterations: int
+    residual: float
+    converged: bool
+    message: str = ""
+
+
+def locate_where(ws, fun: MeshFunction, p, theta, k: int, j: int, value: float, tol: float = 1e-12,
+                 max_iter: int = 20) -> Junction:
+    """The point of the branch through ``fun`` (unknowns ``p``, at ``theta``) where the unknown
+    parameter p[j] equals ``value``, with lambda = theta[k] free: Newton on
+    [g(w, lambda); p_j(w) - value] = 0 (the bordered Jacobian with the row of p_j), from ``fun``.
+
+    Where a branch of a piecewise-smooth problem ends on the boundary of its topology (a pinned
+    base's weight reaching 0, a layer's thickness reaching 0) and the branch of the neighbouring
+    topology starts there, this is the junction; if both branches leave it on the same side in
+    lambda, the junction is a fold of the whole (non-smooth) curve, which :func:`locate_fold`
+    cannot find (dg/dw is regular there)."""
+    import scipy.sparse as sps
+    sysm = _System(ws, fun, p, theta, k, 1.0)
+    col = sysm.col
+    w, lam = sysm.w0.copy(), float(np.asarray(theta, float)[k])
+    i = col.N * col.block + col.bvp.n_x + int(j)
+    row = np.zeros(len(w))
+    row[i] = sysm.ps[j]
+    res = math.nan
+    for it in range(1, max_iter + 1):
+        J, g, gl = sysm.jac(w, lam)
+        r = np.append(g, w[i] * sysm.ps[j] - value)
+        res = float(np.max(np.abs(r)))
+        A = _bordered(J, gl, row, 0.0)
+        try:
+            dz = -_lu(sps.csc_matrix(A))[0].solve(r)
+        except RuntimeError:
+            break
+        w, lam = w + dz[:-1], lam + dz[-1]
+        if np.max(np.abs(dz[:-1])) <= tol * max(1.0, np.max(np.abs(w))) and abs(dz[-1]) <= tol * max(1.0, abs(lam)):
+            _, g2, _ = sysm.jac(w, lam)
+            f, pp = sysm.decode(w)
+            return Junction(lam, f, pp, it, float(np.max(np.abs(g2))), True, f"located in {it} Newton steps")
+    f, pp = sysm.decode(w)
+    return Junction(lam, f, pp, max_iter, res, False, f"Newton did not converge in {max_iter} steps "
+                    f"(last residual {res:.2e})")
