@@ -4,7 +4,6 @@ a collisional base layer thins it to nothing, and the two meet there from the sa
 junction, located by Newton with the weight imposed (bvp.arclength.locate_where), is the fold."""
 import math
 
-import numpy as np
 import pytest
 
 from kinetic_bvp import solve_case
