@@ -2,7 +2,8 @@
 the inclination at hold-up 10, for the paper's material (e = 0.60, c = 0.50, psi = pi/3), exact
 interfaces in the consistent reading (the default).
 
-    python scripts/folds.py                 # about 30 s; prints the table of docs/envelope.md
+    python scripts/folds.py                 # about 20 s; prints the table of docs/envelope.md
+    python scripts/folds.py --curves -o output/folds   # and the fold curves (CSV; docs/envelope.md)
 
 On this branch the fold is not a smooth turning point of one collocation system: the dense flow's
 base loosens to the 0.49 switch and pins there (its dense weight w falls from 1 to 0), and the
@@ -16,14 +17,20 @@ on the mesh with every interval halved; that both families end there is checked 
 """
 from __future__ import annotations
 
+import argparse
+import csv
+import io as io_text
 import math
 import time
+from pathlib import Path
 
 from kinetic_bvp import solve_case
 from kinetic_bvp.bvp import arclength as al
 from kinetic_bvp.bvp.mesh import halved
 from kinetic_bvp.physics import model as mdl
+from kinetic_bvp.scenes.incline.folds import junction_curve
 from kinetic_bvp.scenes.incline.problem import theta_vector
+from kinetic_bvp.io import files as io
 
 CASE = "configs/fig1_28deg.yaml"
 MATERIAL = (0.6, 0.5, math.pi / 3)
@@ -42,7 +49,54 @@ def junction(sol, k: int):
     return a.lam, float(a.p[0]), abs(b.lam - a.lam), a.iterations, sk.labels
 
 
+#: the second parameter of each fold curve (from the junction at hold-up 10): its name, its index in
+#: theta, the values up and down from the paper's, and how a value is printed
+CURVES = {
+    "holdup": (mdl.P.holdup, [12.33, 15.0, 18.74, 23.0, 28.48, 35.0, 43.29, 53.0, 65.79, 80.0, 100.0],
+               [8.111, 6.5, 5.337, 4.3, 3.511, 3.0, 2.31, 1.9, 1.52, 1.25, 1.0]),
+    "restitution": (mdl.P.restitution, [0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95], [0.55, 0.5, 0.45, 0.4, 0.35, 0.3]),
+    "chain_constant": (mdl.P.chain_constant, [0.6, 0.7, 0.8, 0.9, 1.0], [0.45, 0.4, 0.35, 0.3, 0.25, 0.2]),
+}
+
+
+def curves(b18, out: Path):
+    """The fold curves from the junction at hold-up 10 in (inclination, X) for X in CURVES: CSV rows."""
+    sk = b18.stats["stacked"]
+    rows = []
+    for name, (k, up, down) in CURVES.items():
+        t = time.perf_counter()
+        for values in (up, down):
+            pts = junction_curve(b18.solver, sk.labels, sk.fun, sk.p, b18.theta, mdl.P.inclination_rad, k, values)
+            for q in (pts if values is up else pts[1:]):
+                rows.append({"curve": f"inclination-{name}", "parameter": name, "value": q["value"],
+                             "fold_inclination_deg": None if q["located"] is None else math.degrees(q["located"]),
+                             "H_over_d": q.get("H"), "segments": " ".join(map(str, q.get("segments", []))),
+                             "note": q.get("message", "")})
+        print(f"fold curve in (inclination, {name}): {time.perf_counter() - t:.1f} s")
+    keys = ["curve", "parameter", "value", "fold_inclination_deg", "H_over_d", "segments", "note"]
+    rows = [{k: r.get(k) for k in keys} for r in rows]
+    rows.sort(key=lambda r: (r["curve"], r["value"]))
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io_text.StringIO()
+    w = csv.DictWriter(buf, keys)
+    w.writeheader()
+    w.writerows(rows)
+    io.atomic_write_text(out / "fold_curves.csv", buf.getvalue())
+    print("| parameter | value | fold inclination (deg) | H/d there | segments |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        f = r["fold_inclination_deg"]
+        print(f"| {r['parameter']} | {r['value']:g} | {'-' if f is None else f'{f:.6f}'} | "
+              f"{'-' if r['H_over_d'] is None else format(r['H_over_d'], '.4f')} | {r['segments'] or r['note']} |")
+    return rows
+
+
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--curves", action="store_true", help="also the fold curves (inclination, X), X in "
+                    + ", ".join(CURVES))
+    ap.add_argument("-o", "--out", type=Path, default=Path("output/folds"))
+    args = ap.parse_args()
     t0 = time.perf_counter()
     rows = []
     # 1. in the inclination at hold-up 10: B from 28 deg to 28.18 (its base pinned from 28.035 on)
@@ -63,10 +117,27 @@ def main():
         cur, _ = s.continue_exact(cur, theta_vector(28.0, v, *MATERIAL))
     lam, H, dl, it, labels = junction(cur, mdl.P.holdup)
     rows.append(("hold-up at 28 deg", f"{lam:.10f}", H, dl, it, f"segments at the junction: {list(labels)}"))
+    # 3. a thin flow, hold-up 1.52: the dense branch keeps a dense base (nu(0) = 0.55) and ends at a
+    # smooth fold where its chain layer vanishes (L -> d everywhere); located by the minimally
+    # augmented Newton (bvp.arclength.locate_fold), found by arclength continuation
+    t0b = solve_case("configs/fig1_25deg.yaml", inclination_deg=25.0, holdup=1.52)
+    thin, _ = t0b.solver.continue_exact(t0b, theta_vector(26.9, 1.52, *MATERIAL))
+    sk = thin.stats["stacked"]
+    ws = t0b.solver.interfaces.workspace(sk.labels, sk.pinned)
+    f = al.locate_fold(ws, sk.fun, sk.p, thin.theta, mdl.P.inclination_rad)
+    f2, p2, _ = ws.solve_on_mesh(thin.theta, halved(sk.fun.mesh), sk.fun, sk.p, "newton")
+    g = al.locate_fold(ws, f2, p2, thin.theta, mdl.P.inclination_rad)
+    br = al.follow_branch(ws, sk.fun, sk.p, thin.theta, mdl.P.inclination_rad, ds=0.02, max_steps=60, stop_at_fold=1)
+    rows.append(("inclination at hold-up 1.52 (thin)", f"{math.degrees(f.lam):.10f} deg", float(f.p[0]),
+                 math.degrees(abs(g.lam - f.lam)), f.iterations,
+                 f"smooth fold, {f.message}; arclength finds it at {math.degrees(br.folds[0].lam):.10f}; "
+                 f"chain layer {float(f.p[2] - f.p[1]):.1e} of the depth there"))
     print("| fold | located at | H/d there | change on the halved mesh | Newton steps | check |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r[0]} | {r[1]} | {r[2]:.6f} | {r[3]:.1e} | {r[4]} | {r[5]} |")
+    if args.curves:
+        curves(b18, args.out)
     print(f"({time.perf_counter() - t0:.1f} s)")
 
 

@@ -317,11 +317,15 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
         # the bordering vectors follow the null vectors (keeps the bordered system well conditioned)
         c = v / np.linalg.norm(v)
         b = psi / np.linalg.norm(psi)
-        if np.max(np.abs(dz[:-1])) <= tol * max(1.0, np.max(np.abs(w))) and abs(dz[-1]) <= tol * max(1.0, abs(lam)):
+        small = np.max(np.abs(dz[:-1])) <= tol * max(1.0, np.max(np.abs(w))) and abs(dz[-1]) <= tol * max(1.0, abs(lam))
+        # or stalled at round-off: residual and test function at their floors, the step 1e-8 of lambda
+        # (a fold where a segment of a piecewise problem vanishes is not a regular fold of one system)
+        stalled = res <= tol and abs(sigma) <= tol and abs(dz[-1]) <= 1e-8 * max(1.0, abs(lam))
+        if small or stalled:
             _, g2, _ = sysm.jac(w, lam)
             f, pp = sysm.decode(w)
             return Fold(lam, f, pp, it, float(np.max(np.abs(g2))), float(sigma), c, True,
-                        f"fold located in {it} Newton steps")
+                        f"fold located in {it} Newton steps" + ("" if small else " (stalled at round-off)"))
     f, pp = sysm.decode(w)
     return Fold(lam, f, pp, max_iter, res, float(sigma), c, False,
                 f"the minimally augmented Newton did not converge in {max_iter} steps "
@@ -364,6 +368,8 @@ def locate_where(ws, fun: MeshFunction, p, theta, k: int, j: int, value: float, 
         J, g, gl = sysm.jac(w, lam)
         r = np.append(g, w[i] * sysm.ps[j] - value)
         res = float(np.max(np.abs(r)))
+        if not np.all(np.isfinite(r)):
+            break
         A = _bordered(J, gl, row, 0.0)
         try:
             dz = -_lu(sps.csc_matrix(A))[0].solve(r)
