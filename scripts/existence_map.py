@@ -9,6 +9,7 @@ skips the points done), ``OUT/existence_map.png`` and, with ``--docs``, a small 
 
     python scripts/existence_map.py -o output/existence_map --docs
     python scripts/existence_map.py -o output/existence_map --plot-only --docs    # figure from the CSV
+    python scripts/existence_map.py -o output/existence_map --plot-only --fold-curves output/folds/fold_curves.csv
 
 The map uses the solver's Newton-only path by default (``--method newton``): the IPOPT fallback
 on small continuation steps costs 5-7 s per attempt at a fold (about 36 s per failed point)
@@ -55,7 +56,19 @@ def _material(csv_path: Path) -> dict:
         return dict(restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
 
 
-def plot(csv_path: Path, png: Path, docs_png: Path | None = None):
+def _fold_curve(path: Path | None):
+    """(hold-ups, fold inclinations) of the located fold curve in (inclination, hold-up)
+    (``scripts/folds.py --curves``), or None."""
+    if path is None or not Path(path).exists():
+        return None
+    import csv
+    with open(path, newline="") as fh:
+        pts = sorted((float(r["value"]), float(r["fold_inclination_deg"])) for r in csv.DictReader(fh)
+                     if r["parameter"] == "holdup" and r["fold_inclination_deg"])
+    return np.array(pts) if pts else None
+
+
+def plot(csv_path: Path, png: Path, docs_png: Path | None = None, fold_curve: Path | None = None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -82,6 +95,14 @@ def plot(csv_path: Path, png: Path, docs_png: Path | None = None):
         f = np.array(folds)
         ax.scatter(f[:, 0], f[:, 1], marker="|", c="#d7191c", s=60, zorder=5,
                    label="where continuation stopped (fold estimate)")
+    curve = _fold_curve(fold_curve)
+    if curve is not None:
+        # the junction is the branch's fold from hold-up 2.3 up (docs/envelope.md); below, drawn dashed
+        thick = curve[:, 0] >= 2.3
+        ax.plot(curve[:, 1], curve[:, 0], ":", color="#d7191c", lw=1.2, zorder=6,
+                label="junction curve below hold-up 2.3 (not the branch's end)")
+        ax.plot(curve[thick, 1], curve[thick, 0], "-", color="#d7191c", lw=1.8, zorder=7,
+                label="fold of the dense branch, located (scripts/folds.py)")
     mat = _material(csv_path)
     bound = env.dense_core_max_inclination_deg(mat["restitution"], mat["chain_constant"])
     if rows and bound <= max(float(r["inclination_deg"]) for r in rows) + 1.0:
@@ -117,6 +138,8 @@ def main(argv=None):
     ap.add_argument("--fresh", action="store_true", help="ignore an earlier CSV (no resume)")
     ap.add_argument("--plot-only", action="store_true")
     ap.add_argument("--docs", action="store_true", help="also write docs/img/existence_map.png")
+    ap.add_argument("--fold-curves", type=Path, default=None,
+                    help="fold_curves.csv of scripts/folds.py --curves: drawn on the map")
     ap.add_argument("-q", "--quiet", action="store_true")
     a = ap.parse_args(argv)
     out = Path(a.outdir)
@@ -140,7 +163,8 @@ def main(argv=None):
     others = [r for r in rows if r["branch"] != "0"]
     print(f"other steady solutions: {len(others)} at {len({(r['inclination_deg'], r['holdup']) for r in others})} "
           "points:", dict(Counter(r["label"] for r in others)))
-    plot(csv_path, out / "existence_map.png", ROOT / "docs" / "img" / "existence_map.png" if a.docs else None)
+    plot(csv_path, out / "existence_map.png", ROOT / "docs" / "img" / "existence_map.png" if a.docs else None,
+         a.fold_curves)
     print(f"wrote {csv_path} and {out / 'existence_map.png'}" + (" and docs/img/existence_map.png" if a.docs else "")
           + f"; total {time.perf_counter() - t0:.0f} s")
 
