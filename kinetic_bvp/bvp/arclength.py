@@ -166,7 +166,7 @@ def _lu(A):
 def _tangent(sysm: _System, w, lam, t_prev):
     """Unit tangent (dw, dlambda/lambda_scale) continuing t_prev, and the sign of det."""
     J, g, gl = sysm.jac(w, lam)
-    A = _bordered(J, gl / sysm.lam_scale, t_prev[:-1], t_prev[-1])
+    A = _bordered(J, gl * sysm.lam_scale, t_prev[:-1], t_prev[-1])
     lu, sign = _lu(A)
     rhs = np.zeros(A.shape[0])
     rhs[-1] = 1.0
@@ -183,7 +183,7 @@ def _correct(sysm: _System, w, lam, t, z_pred, tol: float, max_iter: int):
         z = np.append(w, lam / sysm.lam_scale)
         r = np.append(g, t @ (z - z_pred))
         try:
-            lu, _ = _lu(_bordered(J, gl / sysm.lam_scale, t[:-1], t[-1]))
+            lu, _ = _lu(_bordered(J, gl * sysm.lam_scale, t[:-1], t[-1]))
             dz = -lu.solve(r)
         except RuntimeError:          # singular
             return w, lam, it, False
@@ -218,6 +218,7 @@ def follow_branch(ws, fun: MeshFunction, p, theta, k: int, lam_stop=None, direct
     t, sign = _tangent(sysm, w, lam, e)
     if np.sign(t[-1]) != np.sign(direction):
         t = -t
+    _, sign = _tangent(sysm, w, lam, t)          # the determinant bordered by the oriented tangent
     f0, p0 = sysm.decode(w)
     out = Branch(points=[BranchPoint(lam, f0, p0, float(t[-1]), sign, 0.0)])
     s_total = 0.0

@@ -105,3 +105,13 @@ def test_a_pitchfork_on_the_trivial_branch_is_a_branch_point_not_a_fold():
     i = br.branch_points[0]
     assert br.lams[i - 1] < math.pi ** 2 < br.lams[i]
     assert all(q.t_lam > 0 for q in br.points)                     # lambda increases throughout
+
+
+def test_a_branch_followed_the_other_way_has_no_spurious_branch_point():
+    # the determinant is bordered by the oriented tangent from the first point: with lambda
+    # decreasing, its sign (that of det J times the tangent's lambda-component) must not flip at step 1
+    ws = _workspace(lambda y, lam: -lam * ca.exp(y))
+    fun, p = _solve(ws, 2.0, 16)
+    br = al.follow_branch(ws, fun, p, [2.0], 0, lam_stop=(0.5, 4.0), direction=-1, ds=0.1, max_steps=100)
+    assert br.status == "left the interval" and br.lams[-1] < 0.5 and br.folds == []
+    assert br.branch_points == [] and all(q.t_lam < 0 for q in br.points)
