@@ -384,3 +384,34 @@ def locate_where(ws, fun: MeshFunction, p, theta, k: int, j: int, value: float, 
     f, pp = sysm.decode(w)
     return Junction(lam, f, pp, max_iter, res, False, f"Newton did not converge in {max_iter} steps "
                     f"(last residual {res:.2e})")
+
+
+def fold_curve(ws, fold: Fold, theta, k: int, k2: int, values, max_halvings: int = 6) -> list:
+    """A fold followed in a second parameter: for each value of theta[k2] (in order, from the
+    located ``fold`` at ``theta``), the fold in theta[k] by :func:`locate_fold` from the previous one
+    (its solution and null vector), the step towards a value halved on a failure.  Returns a list of
+    (theta[k2], Fold), the first the given fold; it ends early where a point cannot be located."""
+    th = np.asarray(theta, float).copy()
+    th[k] = fold.lam
+    out = [(float(th[k2]), fold)]
+    cur = fold
+    for v in values:
+        frm, target, halvings = float(th[k2]), float(v), 0
+        while True:
+            t2 = th.copy()
+            t2[k2] = target
+            t2[k] = cur.lam
+            f = locate_fold(ws, cur.fun, cur.p, t2, k, guess_null=cur.null_vector)
+            if f.converged:
+                cur, th = f, t2
+                th[k] = f.lam
+                if target == float(v):
+                    out.append((target, f))
+                    break
+                frm, target = target, float(v)
+                continue
+            halvings += 1
+            if halvings > max_halvings:
+                return out
+            target = 0.5 * (frm + target)
+    return out

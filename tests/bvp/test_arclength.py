@@ -115,3 +115,23 @@ def test_a_branch_followed_the_other_way_has_no_spurious_branch_point():
     br = al.follow_branch(ws, fun, p, [2.0], 0, lam_stop=(0.5, 4.0), direction=-1, ds=0.1, max_steps=100)
     assert br.status == "left the interval" and br.lams[-1] < 0.5 and br.folds == []
     assert br.branch_points == [] and all(q.t_lam < 0 for q in br.points)
+
+
+def test_a_fold_is_followed_in_a_second_parameter():
+    # y'' + lambda a e^y = 0 is Bratu in lambda a: its fold curve is lambda* = 3.5138.../a exactly
+    bvp = BVP(n_x=2, n_p=0, n_theta=2, f=lambda x, p, th: ca.vertcat(x[1], -th[0] * th[1] * ca.exp(x[0])),
+              bc_a=lambda x, p, th: [x[0]], bc_b=lambda x, p, th: [x[0]], name="scaled bratu")
+    ws = Workspace(bvp, 3, "legendre")
+    mesh = np.linspace(0.0, 1.0, 21)
+    col = ws.collocation(20)
+    t = mesh_nodes(mesh, col.tau)
+    fun, p, st = ws.solve_on_mesh([3.4, 1.0], mesh, MeshFunction(mesh, col.tau, np.zeros((2, len(t) - 1)),
+                                                                  np.zeros(2)), [], "newton")
+    assert st["success"]
+    f0 = al.locate_fold(ws, fun, p, [3.4, 1.0], 0)
+    curve = al.fold_curve(ws, f0, [3.4, 1.0], 0, 1, [1.25, 1.6, 2.0, 0.8, 0.5])
+    assert [a for a, _ in curve] == [1.0, 1.25, 1.6, 2.0, 0.8, 0.5]
+    lam20 = f0.lam                                   # the discrete fold of N = 20 at a = 1
+    for a, f in curve:
+        assert f.converged and abs(f.lam * a / lam20 - 1) < 1e-10, (a, f.lam)
+        assert abs(f.lam * a - LAM_FOLD) < 1e-7 * LAM_FOLD
