@@ -56,16 +56,22 @@ def _material(csv_path: Path) -> dict:
         return dict(restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
 
 
-def _fold_curve(path: Path | None):
-    """(hold-ups, fold inclinations) of the located fold curve in (inclination, hold-up)
-    (``scripts/folds.py --curves``), or None."""
+def _fold_curves(path: Path | None) -> dict:
+    """{curve name: array of (hold-up, fold inclination, is the branch's end)} of ``scripts/folds.py
+    --curves`` in (inclination, hold-up), or {}: the junction curve is the dense branch's end from
+    hold-up 2.31 up, the smooth-fold curve while its base is dense (docs/envelope.md)."""
     if path is None or not Path(path).exists():
-        return None
+        return {}
     import csv
+    out = {}
     with open(path, newline="") as fh:
-        pts = sorted((float(r["value"]), float(r["fold_inclination_deg"])) for r in csv.DictReader(fh)
-                     if r["parameter"] == "holdup" and r["fold_inclination_deg"])
-    return np.array(pts) if pts else None
+        for r in csv.DictReader(fh):
+            if r["parameter"] != "holdup" or not r["fold_inclination_deg"]:
+                continue
+            v = float(r["value"])
+            end = v >= 2.31 if r["curve"].endswith("junction") else "< 0.49" not in r["note"]
+            out.setdefault(r["curve"], []).append((v, float(r["fold_inclination_deg"]), end))
+    return {k: np.array(sorted(v)) for k, v in out.items()}
 
 
 def plot(csv_path: Path, png: Path, docs_png: Path | None = None, fold_curve: Path | None = None):
@@ -95,14 +101,14 @@ def plot(csv_path: Path, png: Path, docs_png: Path | None = None, fold_curve: Pa
         f = np.array(folds)
         ax.scatter(f[:, 0], f[:, 1], marker="|", c="#d7191c", s=60, zorder=5,
                    label="where continuation stopped (fold estimate)")
-    curve = _fold_curve(fold_curve)
-    if curve is not None:
-        # the junction is the branch's fold from hold-up 2.3 up (docs/envelope.md); below, drawn dashed
-        thick = curve[:, 0] >= 2.3
-        ax.plot(curve[:, 1], curve[:, 0], ":", color="#d7191c", lw=1.2, zorder=6,
-                label="junction curve below hold-up 2.3 (not the branch's end)")
-        ax.plot(curve[thick, 1], curve[thick, 0], "-", color="#d7191c", lw=1.8, zorder=7,
-                label="fold of the dense branch, located (scripts/folds.py)")
+    drawn = False
+    for name, c in _fold_curves(fold_curve).items():
+        end = c[:, 2] > 0
+        ax.plot(c[:, 1], c[:, 0], ":", color="#d7191c", lw=1.1, zorder=6,
+                label=None if drawn else "located fold curves where they are not the branch's end")
+        ax.plot(c[end, 1], c[end, 0], "-", color="#d7191c", lw=1.8, zorder=7,
+                label=None if drawn else "the dense branch's fold, located (scripts/folds.py)")
+        drawn = True
     mat = _material(csv_path)
     bound = env.dense_core_max_inclination_deg(mat["restitution"], mat["chain_constant"])
     if rows and bound <= max(float(r["inclination_deg"]) for r in rows) + 1.0:

@@ -2,8 +2,8 @@
 the inclination at hold-up 10, for the paper's material (e = 0.60, c = 0.50, psi = pi/3), exact
 interfaces in the consistent reading (the default).
 
-    python scripts/folds.py                 # about 20 s; prints the table of docs/envelope.md
-    python scripts/folds.py --curves -o output/folds   # and the fold curves (CSV; docs/envelope.md)
+    python scripts/folds.py                 # about 35 s; prints the table of docs/envelope.md
+    python scripts/folds.py --curves -o output/folds   # and the fold curves (CSV, 65 s; docs/envelope.md)
 
 On this branch the fold is not a smooth turning point of one collocation system: the dense flow's
 base loosens to the 0.49 switch and pins there (its dense weight w falls from 1 to 0), and the
@@ -49,6 +49,35 @@ def junction(sol, k: int):
     return a.lam, float(a.p[0]), abs(b.lam - a.lam), a.iterations, sk.labels
 
 
+def thin_fold(V: float = 1.52):
+    """The smooth fold of the thin flow at hold-up V: the dense branch continued in the exact model
+    to just below it (segments dense with L = d, collisional), then locate_fold."""
+    from kinetic_bvp.scenes.incline.exact import volume_fraction
+    s0 = solve_case("configs/fig1_25deg.yaml", inclination_deg=25.0, holdup=V)
+    cur, gone = s0, None
+    for inc in (26.9, 26.92, 26.93):
+        nxt, _ = s0.solver.continue_exact(cur, theta_vector(inc, V, *MATERIAL))
+        if 2 in cur.segments and 2 not in nxt.segments:
+            gone = inc
+        cur = nxt
+    sk = cur.stats["stacked"]
+    ws = s0.solver.interfaces.workspace(sk.labels, sk.pinned)
+    f = al.locate_fold(ws, sk.fun, sk.p, cur.theta, mdl.P.inclination_rad)
+    f2, p2, _ = ws.solve_on_mesh(cur.theta, halved(sk.fun.mesh), sk.fun, sk.p, "newton")
+    g = al.locate_fold(ws, f2, p2, cur.theta, mdl.P.inclination_rad)
+    assert f.converged and g.converged, (f.message, g.message)
+    # where the four-segment problem turned back (its chain layer of zero thickness)
+    four, _ = s0.solver.continue_exact(s0, theta_vector(26.9, V, *MATERIAL))
+    sk4 = four.stats["stacked"]
+    f4 = al.locate_fold(s0.solver.interfaces.workspace(sk4.labels, sk4.pinned), sk4.fun, sk4.p, four.theta,
+                        mdl.P.inclination_rad)
+    nu0 = float(volume_fraction(f.fun.node_values()[:6, :1], s0.solver.options, s0.solver.numerics.transformed)[0])
+    th = cur.theta.copy()
+    th[mdl.P.inclination_rad] = f.lam
+    return {"fold": f, "halved": g, "labels": sk.labels, "nu0": nu0, "ws": ws, "theta": th,
+            "chain_gone_deg": math.degrees(f4.lam), "gone_between": gone, "solver": s0.solver}
+
+
 #: the second parameter of each fold curve (from the junction at hold-up 10): its name, its index in
 #: theta, the values up and down from the paper's, and how a value is printed
 CURVES = {
@@ -60,15 +89,29 @@ CURVES = {
 
 
 def curves(b18, out: Path):
-    """The fold curves from the junction at hold-up 10 in (inclination, X) for X in CURVES: CSV rows."""
+    """The fold curves from the junction at hold-up 10 in (inclination, X) for X in CURVES, and the
+    smooth fold of thin flows in (inclination, hold-up) from hold-up 1.52: CSV rows.  A point of the
+    junction curve is the branch's end for hold-ups >= 2.31 (checked there, docs/envelope.md); a
+    point of the smooth-fold curve while its base is dense (nu(0) >= 0.49)."""
+    from kinetic_bvp.scenes.incline.exact import volume_fraction
     sk = b18.stats["stacked"]
     rows = []
+    thin = thin_fold()
+    for values in ([1.7, 1.9, 2.1, 2.2, 2.31], [1.4, 1.25, 1.1, 1.0]):
+        pts = al.fold_curve(thin["ws"], thin["fold"], thin["theta"], mdl.P.inclination_rad, mdl.P.holdup, values)
+        for a, f in (pts if values[0] > 1.52 else pts[1:]):
+            nu0 = float(volume_fraction(f.fun.node_values()[:6, :1], thin["solver"].options,
+                                        thin["solver"].numerics.transformed)[0])
+            rows.append({"curve": "inclination-holdup-smooth", "parameter": "holdup", "value": a,
+                         "fold_inclination_deg": math.degrees(f.lam), "H_over_d": float(f.p[0]),
+                         "segments": " ".join(map(str, thin["labels"])),
+                         "note": f"nu(0) = {nu0:.4f}" + ("" if nu0 >= 0.49 else " < 0.49: not a flow with a dense base")})
     for name, (k, up, down) in CURVES.items():
         t = time.perf_counter()
         for values in (up, down):
             pts = junction_curve(b18.solver, sk.labels, sk.fun, sk.p, b18.theta, mdl.P.inclination_rad, k, values)
             for q in (pts if values is up else pts[1:]):
-                rows.append({"curve": f"inclination-{name}", "parameter": name, "value": q["value"],
+                rows.append({"curve": f"inclination-{name}-junction", "parameter": name, "value": q["value"],
                              "fold_inclination_deg": None if q["located"] is None else math.degrees(q["located"]),
                              "H_over_d": q.get("H"), "segments": " ".join(map(str, q.get("segments", []))),
                              "note": q.get("message", "")})
@@ -82,12 +125,12 @@ def curves(b18, out: Path):
     w.writeheader()
     w.writerows(rows)
     io.atomic_write_text(out / "fold_curves.csv", buf.getvalue())
-    print("| parameter | value | fold inclination (deg) | H/d there | segments |")
-    print("|---|---|---|---|---|")
+    print("| curve | value | fold inclination (deg) | H/d there | segments | note |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
         f = r["fold_inclination_deg"]
-        print(f"| {r['parameter']} | {r['value']:g} | {'-' if f is None else f'{f:.6f}'} | "
-              f"{'-' if r['H_over_d'] is None else format(r['H_over_d'], '.4f')} | {r['segments'] or r['note']} |")
+        print(f"| {r['curve']} | {r['value']:g} | {'-' if f is None else f'{f:.6f}'} | "
+              f"{'-' if r['H_over_d'] is None else format(r['H_over_d'], '.4f')} | {r['segments']} | {r['note']} |")
     return rows
 
 
@@ -117,21 +160,16 @@ def main():
         cur, _ = s.continue_exact(cur, theta_vector(28.0, v, *MATERIAL))
     lam, H, dl, it, labels = junction(cur, mdl.P.holdup)
     rows.append(("hold-up at 28 deg", f"{lam:.10f}", H, dl, it, f"segments at the junction: {list(labels)}"))
-    # 3. a thin flow, hold-up 1.52: the dense branch keeps a dense base (nu(0) = 0.55) and ends at a
-    # smooth fold where its chain layer vanishes (L -> d everywhere); located by the minimally
-    # augmented Newton (bvp.arclength.locate_fold), found by arclength continuation
-    t0b = solve_case("configs/fig1_25deg.yaml", inclination_deg=25.0, holdup=1.52)
-    thin, _ = t0b.solver.continue_exact(t0b, theta_vector(26.9, 1.52, *MATERIAL))
-    sk = thin.stats["stacked"]
-    ws = t0b.solver.interfaces.workspace(sk.labels, sk.pinned)
-    f = al.locate_fold(ws, sk.fun, sk.p, thin.theta, mdl.P.inclination_rad)
-    f2, p2, _ = ws.solve_on_mesh(thin.theta, halved(sk.fun.mesh), sk.fun, sk.p, "newton")
-    g = al.locate_fold(ws, f2, p2, thin.theta, mdl.P.inclination_rad)
-    br = al.follow_branch(ws, sk.fun, sk.p, thin.theta, mdl.P.inclination_rad, ds=0.02, max_steps=60, stop_at_fold=1)
+    # 3. a thin flow, hold-up 1.52: the dense branch keeps a dense base (nu(0) = 0.52); its chain
+    # layer vanishes at 26.9068 deg (the two crossings of the chain switch merge: a change of
+    # segments, where the four-segment problem turns back, not a fold of the flow) and it goes on
+    # with L = d everywhere to a smooth fold, located by the minimally augmented Newton
+    thin = thin_fold()
+    f, g = thin["fold"], thin["halved"]
     rows.append(("inclination at hold-up 1.52 (thin)", f"{math.degrees(f.lam):.10f} deg", float(f.p[0]),
                  math.degrees(abs(g.lam - f.lam)), f.iterations,
-                 f"smooth fold, {f.message}; arclength finds it at {math.degrees(br.folds[0].lam):.10f}; "
-                 f"chain layer {float(f.p[2] - f.p[1]):.1e} of the depth there"))
+                 f"smooth fold of segments {list(thin['labels'])}, nu(0) = {thin['nu0']:.4f}; the chain layer "
+                 f"vanished at {thin['chain_gone_deg']:.4f} deg on the way"))
     print("| fold | located at | H/d there | change on the halved mesh | Newton steps | check |")
     print("|---|---|---|---|---|---|")
     for r in rows:

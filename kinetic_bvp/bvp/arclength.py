@@ -301,8 +301,13 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
     sigma, res, v = math.nan, math.nan, c
     for it in range(1, max_iter + 1):
         J, g, gl = sysm.jac(w, lam)
+        if not np.all(np.isfinite(g)):
+            break
         Ab = _bordered(J, b, c, 0.0)
-        lu, _ = _lu(Ab)
+        try:
+            lu, _ = _lu(Ab)
+        except RuntimeError:                  # singular bordered system: no fold near this start
+            break
         rhs = np.zeros(n + 1)
         rhs[-1] = 1.0
         vs = lu.solve(rhs)
@@ -312,7 +317,10 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
         gw, glam = (np.array(x).ravel() for x in grad(w, sysm.P(lam), v, psi))
         # sigma_z = -psi^T (d/dz)(J v)
         A = _bordered(J, gl, -gw, -float(glam[0]))
-        dz = -_lu(A)[0].solve(np.append(g, sigma))
+        try:
+            dz = -_lu(A)[0].solve(np.append(g, sigma))
+        except RuntimeError:
+            break
         w, lam = w + dz[:-1], lam + dz[-1]
         res = float(np.max(np.abs(g)))
         # the bordering vectors follow the null vectors (keeps the bordered system well conditioned)
@@ -329,8 +337,8 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
                         f"fold located in {it} Newton steps" + ("" if small else " (stalled at round-off)"))
     f, pp = sysm.decode(w)
     return Fold(lam, f, pp, max_iter, res, float(sigma), c, False,
-                f"the minimally augmented Newton did not converge in {max_iter} steps "
-                f"(last |g| = {res:.2e}, sigma = {sigma:.2e})")
+                f"the minimally augmented Newton did not converge in {max_iter} steps, or met a singular "
+                f"system (last |g| = {res:.2e}, sigma = {sigma:.2e})")
 
 
 @dataclass
