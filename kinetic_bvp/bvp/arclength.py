@@ -35,12 +35,16 @@ the discrete problem's fold, converging with the mesh at the scheme's order).
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from .mesh import MeshFunction
+
+#: collocation -> {k: the fold test function's gradient} (:meth:`_System.sigma_gradient`)
+_SIGMA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 @dataclass
@@ -99,7 +103,6 @@ class _System:
         self.w0 = col.encode(vals, p, self.xs, self.ps)
         self._jac = col.jac_g_fun()
         self._dth = col.theta_jacobian()
-        self._sig = None
 
     def P(self, lam: float) -> np.ndarray:
         th = self.theta.copy()
@@ -121,15 +124,17 @@ class _System:
         return self.col.decode(w, self.mesh, self.xs, self.ps)
 
     def sigma_gradient(self):
-        """(w, P, v, psi) -> (d/dw, d/dtheta_k) of psi^T (dg/dw) v (MX, by AD; built once)."""
-        if self._sig is None:
+        """(w, P, v, psi) -> (d/dw, d/dtheta_k) of psi^T (dg/dw) v (MX, by AD; built once per
+        collocation and k, shared by every fold located or followed on it)."""
+        funs = _SIGMA.setdefault(self.col, {})
+        if self.k not in funs:
             col = self.col
             w, P = ca.MX.sym("w", col.n_w), ca.MX.sym("P", col.n_par)
             v, psi = ca.MX.sym("v", col.n_w), ca.MX.sym("psi", col.n_w)
             e = ca.dot(psi, ca.jtimes(col.g_fun(w, P), w, v))
-            self._sig = ca.Function("fold_sigma_gradient", [w, P, v, psi],
-                                    [ca.gradient(e, w), ca.gradient(e, P)[self.k]])
-        return self._sig
+            funs[self.k] = ca.Function("fold_sigma_gradient", [w, P, v, psi],
+                                       [ca.gradient(e, w), ca.gradient(e, P)[self.k]])
+        return funs[self.k]
 
 
 def _bordered(J, col_right, row_bottom, corner: float):

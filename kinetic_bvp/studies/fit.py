@@ -606,16 +606,12 @@ def same_topology(solver, state: CaseState) -> bool:
     base unknowns in [0, 1], and no switch crossing inside a segment."""
     if state.labels is None:
         return True
-    from ..bvp.stacked import unstack
     m = len(state.labels)
     p = np.asarray(state.p, float)
-    ends = np.concatenate([[0.0], p[1:m], [1.0]])
-    if not (np.all(np.isfinite(p)) and np.all(np.diff(ends) > 0) and np.all((p[m:] >= 0) & (p[m:] <= 1))):
+    if not (np.all(np.isfinite(p)) and np.all((p[m:] >= 0) & (p[m:] <= 1))):
         return False
-    pieces, _, _ = unstack(state.fun, p, 6, 1)
-    labels, _ = exact.segments_topology(pieces, state.theta, solver.options, solver.numerics.transformed,
-                                        skip_base=state.pinned)
-    return tuple(labels) == tuple(state.labels)
+    labels, _, _, _ = exact.stacked_topology(solver, state.fun, p, state.theta, state.pinned)
+    return labels == tuple(state.labels)
 
 
 def case_states(solver, spec: FitSpec, sols: list) -> list:

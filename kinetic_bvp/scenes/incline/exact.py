@@ -259,6 +259,28 @@ def drop_segment(labels, ifaces, j: int):
     return tuple(labels[:j] + labels[j + 1:]), ifaces[:j - 1] + [mid] + ifaces[j + 1:]
 
 
+def stacked_topology(solver, fun, p, theta, pinned: bool = False):
+    """(labels, interfaces, whole, ends) read from a stacked solution
+    (:func:`segments_topology` of its pieces); labels is None where its interfaces are not ordered
+    inside (0, 1) (a segment solved to nothing or less)."""
+    from ...bvp.stacked import unstack
+    pieces, whole, ends = unstack(fun, p, 6, 1)
+    if not np.all(np.diff(ends) > 0):
+        return None, None, whole, ends
+    labels, ifaces = segments_topology(pieces, theta, solver.options, solver.numerics.transformed,
+                                       skip_base=pinned)
+    return tuple(labels), ifaces, whole, ends
+
+
+def restack(solver, whole, mesh, labels, ifaces, pinned: bool):
+    """The start of the stacked problem of ``labels`` (interfaces ``ifaces``) from a physical profile
+    ``whole`` on [0, 1], on ``mesh``."""
+    from ...bvp.stacked import stack
+    ws = solver.interfaces.workspace(tuple(labels), pinned)
+    return stack(lambda t, j: whole(t), mesh, ws.collocation(len(mesh) - 1).tau,
+                 [0.0] + list(ifaces) + [1.0], 6)
+
+
 def topology_text(labels, ends, H, opts: ModelOptions) -> str:
     """'dense 0-15.2 d, collisional 15.2-17.1 d'."""
     return "; ".join(f"{branch_name(b, opts)} {ends[j] * H:.4g}-{ends[j + 1] * H:.4g} d" for j, b in enumerate(labels))
@@ -456,7 +478,6 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     changed topology is solved at that point from the current solution (a layer appearing or
     vanishing on the way).  Returns (Solution or None, PathResult): None where the path
     stopped, e.g. at a fold of the family (the step fell below ``min_step``)."""
-    from ...bvp.stacked import stack, unstack
     from .solver import incline_path
     nm = solver.numerics
     path = incline_path(sol.theta, theta_to)
@@ -464,8 +485,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     labels, fun0, p0, pin0 = sk.labels, sk.fun, sk.p, sk.pinned
 
     def topo(fun, p, theta, pin=False):
-        pieces, whole, ends = unstack(fun, p, 6, 1)
-        return segments_topology(pieces, theta, solver.options, nm.transformed, skip_base=pin), whole, ends
+        labels, ifaces, whole, ends = stacked_topology(solver, fun, p, theta, pin)
+        return (labels, ifaces), whole, ends
 
     def step(state, s0, s1, ds):
         fun, p, info = state
@@ -480,8 +501,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
             """Solve the topology ``new`` at s1 from the current solution (a layer or a pinned
             base appearing or vanishing on the way)."""
             ws2 = solver.interfaces.workspace(new, new_pin)
-            e2 = [0.0] + list(ifaces) + [1.0]
-            start2 = stack(lambda t, j: whole0(t), fun.mesh, ws2.collocation(fun.N).tau, e2, 6)
+            start2 = restack(solver, whole0, fun.mesh, new, ifaces, new_pin)
             q0 = np.array([pg[0]] + list(ifaces)
                           + (solver.interfaces.pinned_unknowns(weight, path(s1)) if new_pin else []))
             f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "newton")

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...bvp import arclength as al
-from ...bvp.stacked import stack, unstack
-from .exact import drop_segment, segments_topology
+from ...bvp.stacked import unstack
+from .exact import drop_segment, restack, stacked_topology
 
 
 def junction(solver, labels, fun, p, theta, k: int) -> al.Junction:
@@ -29,21 +29,19 @@ def junction(solver, labels, fun, p, theta, k: int) -> al.Junction:
 
 def _retopologise(solver, labels, j: al.Junction, theta):
     """(labels, fun, p) of the junction's own topology, or None if it is the one solved."""
-    nm = solver.numerics
-    m = len(labels)
-    pieces, whole, ends = unstack(j.fun, j.p, 6, 1)
-    lengths = np.diff(ends)
-    if np.all(lengths > 0):
-        new, ifaces = segments_topology(pieces, theta, solver.options, nm.transformed, skip_base=True)
-        if tuple(new) == tuple(labels):
-            return None
-    else:
-        new, ifaces = drop_segment(labels, list(ends[1:-1]), int(np.argmin(lengths)))
-    ws = solver.interfaces.workspace(tuple(new), True)
-    e2 = [0.0] + list(ifaces) + [1.0]
-    start = stack(lambda t, jj: whole(t), j.fun.mesh, ws.collocation(j.fun.N).tau, e2, 6)
-    p2 = np.array([j.p[0]] + list(ifaces) + list(j.p[m:]))
-    return tuple(new), start, p2
+    new, ifaces, whole, ends = stacked_topology(solver, j.fun, j.p, theta, True)
+    if new == tuple(labels):
+        return None
+    if new is None:                       # a segment solved to nothing: without it
+        new, ifaces = drop_segment(labels, list(ends[1:-1]), int(np.argmin(np.diff(ends))))
+    return _restacked(solver, labels, j.p, whole, j.fun.mesh, new, ifaces)
+
+
+def _restacked(solver, labels, p, whole, mesh, new, ifaces):
+    """(new labels, start, unknowns) of the pinned problem of ``new`` from the profile ``whole``,
+    keeping H and the base unknowns of ``p`` (a problem of segments ``labels``)."""
+    start = restack(solver, whole, mesh, new, ifaces, True)
+    return tuple(new), start, np.array([p[0]] + list(ifaces) + list(np.asarray(p, float)[len(labels):]))
 
 
 def _without_thinnest(solver, labels, fun, p, thin: float = 0.25):
@@ -57,9 +55,7 @@ def _without_thinnest(solver, labels, fun, p, thin: float = 0.25):
         return None
     _, whole, _ = unstack(fun, p, 6, 1)
     new, ifaces = drop_segment(labels, list(ends[1:-1]), gone)
-    ws = solver.interfaces.workspace(tuple(new), True)
-    start = stack(lambda t, jj: whole(t), fun.mesh, ws.collocation(fun.N).tau, [0.0] + list(ifaces) + [1.0], 6)
-    return tuple(new), start, np.array([p[0]] + list(ifaces) + list(np.asarray(p, float)[m:]))
+    return _restacked(solver, labels, p, whole, fun.mesh, new, ifaces)
 
 
 def junction_curve(solver, labels, fun, p, theta, k_free: int, k_step: int, values, max_halvings: int = 8):

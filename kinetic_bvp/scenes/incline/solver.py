@@ -567,7 +567,7 @@ class InclineSolver:
             tried.append(f"{2 * fun.N} intervals: {st2['status']}")
             if not st2["success"]:
                 break
-            keep = {k: st[k] for k in ("topology_passes", "pinned", "segments_text") if k in st}
+            keep = {k: st[k] for k in ("topology_passes", "pinned") if k in st}
             st2 = dict(st2, iterations_total=st.get("iterations_total", 0) + st2["iterations"],
                        history=list(st.get("history", [])) + [(2 * fun.N, st2["method"], st2["status"],
                                                                  st2["iterations"])],
