@@ -18,6 +18,7 @@ class Status(str, Enum):
     SOLVER_FAILED = "solver_failed"
     NOT_VERIFIED = "not_verified"
     CONTINUATION_FAILED = "continuation_failed"
+    BEYOND_FOLD = "beyond_fold"
     NO_START = "no_start"
     TIME_LIMIT = "time_limit"
     SOLVER_ERROR = "solver_error"
@@ -56,6 +57,8 @@ MEANINGS = {
     Status.SOLVER_FAILED: "the collocation system was not solved (Newton, then IPOPT); the message names the largest residual",
     Status.NOT_VERIFIED: "solved, but a verification check failed; the message names it",
     Status.CONTINUATION_FAILED: "continuation from the neighbour stopped (often a fold between the two cases)",
+    Status.BEYOND_FOLD: "no steady solution on the branch followed from the anchor: it ends at a located fold "
+                        "before the case (the message gives the fold's coordinates)",
     Status.NO_START: "no starting solution could be built or continued to the case",
     Status.TIME_LIMIT: "numerics.time_limit_s was reached; the message says where",
     Status.SOLVER_ERROR: "an exception inside one case, reported without stopping the others",

@@ -1,16 +1,26 @@
-"""Stress run over the envelope (issue 5, "Done when"): random cases, each verified-converged or
-failed with a named outcome and message, none running past a hard per-case limit.
+"""Stress run over the envelope (issues 5 and 15): random cases, each converged and verified, or
+beyond a located end of the branch followed from the anchor, or failed with a named outcome and
+message, none running past a hard per-case limit.
 
 Cases are drawn (seeded, reproducible) uniformly in inclination 18-35 deg, restitution
 0.30-0.95, chain_constant 0.2-1.0, bumpiness pi/12-pi/2 and log-uniformly in hold-up 1-100.
-They are ordered along a greedy nearest-neighbour tour of the normalised parameter space
-and solved by :class:`kinetic_bvp.studies.envelope.IsolatedRunner` in worker processes: each worker
-warm-starts a case from the nearest converged case it has solved (distance <= --warm-radius,
-continuation with a cold fallback), under the solver's soft limit (numerics.time_limit_s)
-and a hard limit after which the worker is killed and replaced.  The results CSV is
-rewritten atomically after every case; a rerun skips the cases already in it.
+They are ordered along a greedy nearest-neighbour tour of the normalised parameter space and
+solved in worker processes (:class:`kinetic_bvp.studies.envelope.IsolatedRunner`):
 
-    python scripts/stress_run.py -o output/stress_run                 # 500 cases, 2 workers, 60 s / 90 s
+* ``--mode paths`` (the default, issue 15): each worker solves the anchor (the paper's material
+  at 22 deg, hold-up 5) and reaches every case by a path of one-parameter legs
+  (:func:`kinetic_bvp.scenes.incline.paths.reach`) from the nearest solution it has reached
+  (a case, or the last point before a located end); a path that ends at a located fold, junction
+  or edge gives ``beyond_fold`` with its coordinates (the columns ``fold_*``); a path that fails
+  without one is retried from the nearest verified solution and from the anchor;
+* ``--mode neighbours`` (issue 5): a warm start from the nearest converged case within
+  ``--warm-radius``, else a cold start.
+
+Each case runs under the solver's soft limit (numerics.time_limit_s) and a hard limit after which
+the worker is killed and replaced.  The results CSV is rewritten atomically after every case; a
+rerun skips the cases already in it.
+
+    python scripts/stress_run.py -o output/stress_run                 # 500 cases, 2 workers, 30 s / 60 s
     python scripts/stress_run.py -o output/stress_run --report        # counts from the CSV only
     python scripts/stress_run.py -o output/stress_run --retry hard_timeout,solver_error   # solve those again
 """
@@ -36,9 +46,10 @@ from kinetic_bvp.io import files as io  # noqa: E402
 COLUMNS = ("id",) + env.CASE_KEYS + ("outcome", "label", "converged", "H_over_d", "U_over_sqrt_gd", "nu_max",
                                      "nu_base", "L_max", "wall_time_s", "elapsed_s", "solver_time_s", "start",
                                      "worker", "nu_core", "dense_core_max_deg", "dense_core_possible", "checks",
-                                     "reason", "message")
+                                     "fold_parameter", "fold_value", "fold_kind", "fold_change_on_halving",
+                                     "reason", "message", "legs")
 KNOWN = {"converged", "solver_failed", "not_verified", "continuation_failed", "no_start", "time_limit",
-         "solver_error", "hard_timeout", "invalid"}
+         "solver_error", "hard_timeout", "invalid", "beyond_fold"}
 
 
 def draw_cases(n: int, seed: int) -> list[dict]:
@@ -117,6 +128,19 @@ def report(rows: dict, cases: list[dict], wall: float | None = None):
             print(f"  {name:24s} {len(sel):4d} cases: "
                   + ", ".join(f"{k} {v}" for k, v in sorted(Counter(r["outcome"] for r in sel).items(),
                                                            key=lambda x: -x[1])))
+    ends = [r for r in vals if r["outcome"] == "beyond_fold"]
+    if ends:
+        print("beyond_fold by the kind of end and the parameter of the leg it ends:",
+              dict(sorted(Counter((r.get("fold_kind"), r.get("fold_parameter")) for r in ends).items(),
+                          key=lambda x: -x[1])))
+        ch = [float(r["fold_change_on_halving"]) for r in ends
+              if r.get("fold_kind") in ("junction", "fold") and _finite(r.get("fold_change_on_halving"))]
+        if ch:
+            print(f"folds and junctions: change of the located value when the mesh is halved: median "
+                  f"{np.median(ch):.1e}, max {max(ch):.1e} ({len(ch)} of them)")
+        inc = [r for r in ends if r.get("fold_parameter") == "inclination_rad"]
+        print(f"ends in the last leg (the inclination at the case's own material and hold-up): {len(inc)} of "
+              f"{len(ends)}")
     warm = [r for r in vals if str(r.get("start", "")).startswith("warm")]
     if warm:
         print(f"warm-started: {len(warm)} ({sum(r['outcome'] == 'converged' for r in warm)} converged); cold: "
@@ -136,10 +160,14 @@ def main(argv=None):
     ap.add_argument("-n", "--cases", type=int, default=500)
     ap.add_argument("--seed", type=int, default=20265)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--soft", type=float, default=60.0, help="numerics.time_limit_s (s)")
-    ap.add_argument("--hard", type=float, default=90.0, help="hard per-case limit: the worker is killed (s)")
+    ap.add_argument("--soft", type=float, default=30.0, help="numerics.time_limit_s (s)")
+    ap.add_argument("--hard", type=float, default=60.0, help="hard per-case limit: the worker is killed (s)")
     ap.add_argument("--warm-radius", type=float, default=0.35,
                     help="warm start from the nearest converged case within this normalised distance (0: cold)")
+    ap.add_argument("--mode", default="paths", choices=["paths", "neighbours"],
+                    help="paths: each case by a path of one-parameter legs from the nearest solution reached from "
+                         "the anchor, ending at the case or at a located fold (issue 15); neighbours: warm start "
+                         "from the nearest converged case within --warm-radius, else a cold start (issue 5)")
     ap.add_argument("--method", default="auto", choices=["auto", "newton", "ipopt"])
     ap.add_argument("--limit", type=int, default=None, help="solve at most this many new cases in this run")
     ap.add_argument("--retry", default="", metavar="OUTCOMES",
@@ -149,7 +177,7 @@ def main(argv=None):
     out = Path(a.outdir)
     out.mkdir(parents=True, exist_ok=True)
     spec = {"cases": a.cases, "seed": a.seed, "soft_s": a.soft, "hard_s": a.hard, "warm_radius": a.warm_radius,
-            "method": a.method, "ranges": {"inclination_deg": [18, 35], "holdup": [1, 100], "restitution": [0.30, 0.95],
+            "method": a.method, "mode": a.mode, "ranges": {"inclination_deg": [18, 35], "holdup": [1, 100], "restitution": [0.30, 0.95],
                                            "chain_constant": [0.2, 1.0], "bumpiness": ["pi/12", "pi/2"]}}
     spec_path, csv_path = out / "stress_spec.json", out / "stress_results.csv"
     if a.report:                       # read only: the cases of the stored spec, nothing written
@@ -187,7 +215,7 @@ def main(argv=None):
               f"ETA {el / n[0] * (len(todo) - n[0]):.0f} s", flush=True)
 
     runner = env.IsolatedRunner(workers=a.workers, soft_s=a.soft, hard_s=a.hard, numerics={"method": a.method},
-                                warm_radius=a.warm_radius)
+                                warm_radius=a.warm_radius, by_paths=a.mode == "paths")
     runner.run(todo, on_result)
     report(read_rows(csv_path), cases, time.perf_counter() - t0)
 

@@ -145,27 +145,29 @@ def _bordered(J, col_right, row_bottom, corner: float):
 
 
 def _perm_parity(perm: np.ndarray) -> int:
+    """The sign of a permutation: (-1)^(n - number of cycles)."""
+    perm = np.asarray(perm)
     seen = np.zeros(len(perm), bool)
-    parity = 1
-    for i in range(len(perm)):
+    cycles = 0
+    for i in np.flatnonzero(perm != np.arange(len(perm))):
         if not seen[i]:
-            j, n = i, 0
+            cycles += 1
+            j = i
             while not seen[j]:
                 seen[j] = True
                 j = perm[j]
-                n += 1
-            if n % 2 == 0:
-                parity = -parity
-    return parity
+    moved = int(np.count_nonzero(perm != np.arange(len(perm))))
+    return -1 if (moved - cycles) % 2 else 1
 
 
-def _lu(A):
-    """(splu of A, sign of det A)."""
+def _lu(A, sign: bool = True):
+    """(splu of A, sign of det A); the sign is 0 when not asked for (it costs two permutation walks)."""
     from scipy.sparse.linalg import splu
     lu = splu(A)
+    if not sign:
+        return lu, 0
     d = lu.U.diagonal()
-    sign = int(np.prod(np.sign(d))) * _perm_parity(lu.perm_r) * _perm_parity(lu.perm_c)
-    return lu, sign
+    return lu, int(np.prod(np.sign(d))) * _perm_parity(lu.perm_r) * _perm_parity(lu.perm_c)
 
 
 def _tangent(sysm: _System, w, lam, t_prev):
@@ -188,7 +190,7 @@ def _correct(sysm: _System, w, lam, t, z_pred, tol: float, max_iter: int):
         z = np.append(w, lam / sysm.lam_scale)
         r = np.append(g, t @ (z - z_pred))
         try:
-            lu, _ = _lu(_bordered(J, gl * sysm.lam_scale, t[:-1], t[-1]))
+            lu, _ = _lu(_bordered(J, gl * sysm.lam_scale, t[:-1], t[-1]), sign=False)
             dz = -lu.solve(r)
         except RuntimeError:          # singular
             return w, lam, it, False
@@ -310,7 +312,7 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
             break
         Ab = _bordered(J, b, c, 0.0)
         try:
-            lu, _ = _lu(Ab)
+            lu, _ = _lu(Ab, sign=False)
         except RuntimeError:                  # singular bordered system: no fold near this start
             break
         rhs = np.zeros(n + 1)
@@ -323,11 +325,15 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
         # sigma_z = -psi^T (d/dz)(J v)
         A = _bordered(J, gl, -gw, -float(glam[0]))
         try:
-            dz = -_lu(A)[0].solve(np.append(g, sigma))
+            dz = -_lu(A, sign=False)[0].solve(np.append(g, sigma))
         except RuntimeError:
             break
         w, lam = w + dz[:-1], lam + dz[-1]
         res = float(np.max(np.abs(g)))
+        if it == 1:
+            res0 = res
+        elif res > 1e4 * max(res0, 1e-2):         # diverging (scaled residual > 100): no fold near here
+            break
         # the bordering vectors follow the null vectors (keeps the bordered system well conditioned)
         c = v / np.linalg.norm(v)
         b = psi / np.linalg.norm(psi)
@@ -386,7 +392,7 @@ def locate_where(ws, fun: MeshFunction, p, theta, k: int, j: int, value: float, 
             break
         A = _bordered(J, gl, row, 0.0)
         try:
-            dz = -_lu(sps.csc_matrix(A))[0].solve(r)
+            dz = -_lu(sps.csc_matrix(A), sign=False)[0].solve(r)
         except RuntimeError:
             break
         w, lam = w + dz[:-1], lam + dz[-1]

@@ -184,7 +184,9 @@ class Collocation:
         return lb, ub
 
     def row_labels(self):
-        """(kind, name, interval, node) for every constraint row, in order."""
+        """(kind, name, interval, node) for every constraint row, in order (built once)."""
+        if getattr(self, "_row_labels", None) is not None:
+            return self._row_labels
         labels = [("bc_a", n, 0, 0) for n in self.bvp.bc_a_names]
         for i in range(self.N):
             for j in range(1, self.K + 2):
@@ -192,6 +194,7 @@ class Collocation:
                 for q in range(self.bvp.n_x):
                     labels.append((kind, self.bvp.eq_names[q], i, j))
         labels += [("bc_b", n, self.N, 0) for n in self.bvp.bc_b_names]
+        self._row_labels = labels
         return labels
 
     def column_labels(self):

@@ -114,14 +114,17 @@ class Workspace:
         return np.array(self.bvp.rhs(X, np.asarray(p, float), np.asarray(theta, float)))
 
     # ------------------------------------------------------------------
-    def solve_on_mesh(self, theta, mesh, start: MeshFunction, p0, method: str = "auto"):
+    def solve_on_mesh(self, theta, mesh, start: MeshFunction, p0, method: str = "auto", max_iter: int | None = None,
+                      line_search: bool = True):
         """Collocation solution on ``mesh`` from ``start``: (fun, p, info).
 
         ``method``: "newton", "ipopt" or "auto" (Newton, then IPOPT on meshes up to
         ``ipopt_max_intervals``); ``policy.method`` other than "auto" overrides it.  ``info``:
         success, method, status, iterations, attempts (method, status, iterations, wall time),
         wall_time_s, residual (max |g|, scaled), worst (label of the largest residual), and the
-        NLP's own w, P, g, x_scale, p_scale, collocation.
+        NLP's own w, P, g, x_scale, p_scale, collocation.  ``max_iter``: Newton's iteration cap
+        instead of ``policy.newton_max_iter`` (a continuation corrector that needs more than a few
+        iterations is better retried with a shorter step than pushed on).
         """
         pol = self.policy
         mesh = np.asarray(mesh, float)
@@ -143,7 +146,7 @@ class Workspace:
         for m in methods:
             t1 = time.perf_counter()
             with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured):
-                w, g, ok, status, iters = self._run(m, col, w0, P, lb, ub)
+                w, g, ok, status, iters = self._run(m, col, w0, P, lb, ub, max_iter, line_search)
             attempts.append((m, status, iters, time.perf_counter() - t1))
             iterations += max(iters, 0)
             if ok:
@@ -179,11 +182,14 @@ class Workspace:
         floor = 10.0 * np.finfo(float).eps * absJw
         return bool(np.all(np.abs(g) <= np.maximum(10.0 * tol, floor)))
 
-    def _run(self, m, col, w0, P, lb, ub):
+    def _run(self, m, col, w0, P, lb, ub, max_iter: int | None = None, line_search: bool = True):
         """One Newton or IPOPT run: (w, g, ok, status, iterations). CasADi's messages are captured."""
         pol = self.policy
         if m == "newton":
-            rf = col.solver("newton", {"abstol": pol.newton_tol, "max_iter": pol.newton_max_iter})
+            opts = {"abstol": pol.newton_tol, "max_iter": int(max_iter or pol.newton_max_iter)}
+            if not line_search:
+                opts["line_search"] = False
+            rf = col.solver("newton", opts)
             try:
                 w = np.array(rf(w0, P)).ravel()
                 rst = rf.stats()

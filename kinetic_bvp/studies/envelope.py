@@ -499,6 +499,119 @@ class _Worker:
         return row
 
 
+class _PathWorker:
+    """The state of one worker of a run by paths (:mod:`kinetic_bvp.scenes.incline.paths`): one
+    solver, the anchor (the paper's material, :data:`~kinetic_bvp.scenes.incline.paths.ANCHOR`,
+    solved cold once) and the verified solutions reached from it, cases and the last solution
+    before each located fold; a case is reached by :func:`paths.reach` from the nearest of them."""
+
+    def __init__(self, numerics_kw: dict, options_kw: dict, warm_radius: float, keep: int):
+        self.numerics_kw, self.options_kw, self.keep = numerics_kw, options_kw, keep
+        self.solver, self.anchor, self.done = None, None, []
+
+    def _keep(self, sol, name):
+        self.done.append((case_vector(case_of(sol.theta)), name, sol))
+        if len(self.done) > self.keep:
+            self.done.pop(1)                 # the anchor stays
+
+    def _starts(self, v) -> list:
+        """Indices of the starts tried in turn: the nearest kept solution; if it is an unverified
+        point before an end, the nearest verified one too; then the anchor."""
+        d = [np.linalg.norm(x - v) for x, _, _ in self.done]
+        order = [int(np.argmin(d))]
+        verified = [i for i in np.argsort(d) if getattr(self.done[i][2], "converged", False)]
+        if verified and verified[0] not in order:
+            order.append(int(verified[0]))
+        if 0 not in order:
+            order.append(0)                    # the anchor
+        return order
+
+    def __call__(self, case: dict) -> dict:
+        from ..scenes.incline import paths
+        from ..scenes.incline.solution import Solution
+        from ..scenes.incline.solver import InclineSolver, Numerics
+        t0 = time.perf_counter()
+        th = inc.theta_vector(case["inclination_deg"], case["holdup"], case["restitution"],
+                              case["chain_constant"], case["bumpiness"])
+        try:
+            if self.solver is None:
+                self.solver = InclineSolver(mdl.ModelOptions(**self.options_kw), Numerics(**self.numerics_kw))
+            sv = self.solver
+            if self.anchor is None:
+                a = sv.solve(inc.theta_vector(**paths.ANCHOR))
+                if not a.converged:
+                    raise RuntimeError(f"the anchor ({paths.case_text(a.theta)}) did not converge: {a.message}")
+                self.anchor = a
+                self._keep(a, "anchor")
+            v = case_vector(case)
+            deadline = t0 + float(self.numerics_kw.get("time_limit_s", 60.0))
+            tried = []
+            for k in self._starts(v):
+                start_sol, start = self.done[k][2], f"path from {self.done[k][1]}"
+                r = paths.reach(sv, start_sol, th, deadline=deadline)
+                if r.solution is not None or r.beyond_fold or r.reason == "time limit":
+                    break
+                tried.append(f"from {self.done[k][1]}: {r.reason}")
+            if (r.beyond_fold and r.end.kind == "edge" and not getattr(start_sol, "converged", False)
+                    and time.perf_counter() < deadline):
+                # an edge reached from an unverified point next to another end is the weakest of the
+                # ends (a change of segments continuation did not pass; in a first full run 9 of the
+                # 10 cases whose outcome differed between runs were such): confirmed from the nearest
+                # verified solution
+                d = [np.linalg.norm(x - v) for x, _, _ in self.done]
+                ver = [i for i in np.argsort(d) if getattr(self.done[i][2], "converged", False)]
+                if ver:
+                    r2 = paths.reach(sv, self.done[ver[0]][2], th, deadline=deadline)
+                    if r2.solution is not None or r2.beyond_fold:
+                        tried.append(f"from {self.done[k][1]}: {r.reason} (not taken: an edge reached from an "
+                                     "unverified start, confirmed from a verified one)")
+                        r, k = r2, int(ver[0])
+                        start_sol, start = self.done[k][2], f"path from {self.done[k][1]}"
+            if tried and (r.solution is not None or r.beyond_fold):
+                start += f" (after {len(tried)} other path(s): " + "; ".join(tried) + ")"
+            legs = "; ".join(f"{mdl.PARAMETER_NAMES[q]} {a_:.5g}->{b_:.5g} {st} ({n} steps, {s:.2f} s)"
+                             for q, a_, b_, st, n, s in r.legs)
+            if r.solution is not None:
+                sol = r.solution
+            elif r.beyond_fold:
+                sol = Solution.failure(th, sv, Status.BEYOND_FOLD,
+                                       f"no steady solution on the branch from the anchor: {r.reason}; the case "
+                                       f"({paths.case_text(th)}) lies beyond it. Path: {legs}",
+                                       time.perf_counter() - t0)
+            else:
+                how = Status.TIME_LIMIT if r.reason == "time limit" else Status.CONTINUATION_FAILED
+                sol = Solution.failure(th, sv, how, "every path failed without a located end: "
+                                       + "; ".join(tried) + f". Last path: {legs}", time.perf_counter() - t0)
+            diag = classify(sol, None)
+            if sol.converged and diag.converged:
+                self._keep(sol, case.get("id"))
+            elif r.near_end is not None:        # a start next to the end, for the cases beyond it
+                self._keep(r.near_end, f"{case.get('id')} (before the end)")
+            row = result_row(case, sol, diag, start, time.perf_counter() - t0)
+            row["legs"] = legs
+            if r.end is not None:
+                row.update(fold_parameter=mdl.PARAMETER_NAMES[r.end.k],
+                           fold_value=(math.degrees(r.end.value) if r.end.k == mdl.P.inclination_rad
+                                       else r.end.value),
+                           fold_kind=r.end.kind, fold_change_on_halving=r.end.change_on_halving)
+        except Exception as err:  # noqa: BLE001
+            row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
+            row.update(case_expectation(case, mdl.ModelOptions(**self.options_kw)))
+            row.update(outcome=Status.SOLVER_ERROR, label=Status.SOLVER_ERROR, converged=False,
+                       wall_time_s=time.perf_counter() - t0, start="",
+                       reason=f"numerical: {type(err).__name__}: {err}", message=traceback.format_exc(limit=3))
+        row.update(elapsed_s=time.perf_counter() - t0, worker=os.getpid())
+        return row
+
+
+def case_of(theta) -> dict:
+    """The case dict of a parameter vector (inverse of :func:`~kinetic_bvp.scenes.incline.problem.theta_vector`)."""
+    th = np.asarray(theta, float)
+    return {"inclination_deg": math.degrees(th[mdl.P.inclination_rad]), "holdup": float(th[mdl.P.holdup]),
+            "restitution": float(th[mdl.P.restitution]), "chain_constant": float(th[mdl.P.chain_constant]),
+            "bumpiness": float(th[mdl.P.bumpiness])}
+
+
 class IsolatedRunner:
     """Solve cases in ``workers`` spawned processes with a hard per-case wall-clock limit.
 
@@ -513,7 +626,7 @@ class IsolatedRunner:
 
     def __init__(self, workers: int = 2, soft_s: float = 60.0, hard_s: float = 90.0, numerics: dict | None = None,
                  options: dict | None = None, warm_radius: float = 0.35, keep: int = 400,
-                 startup_s: float = 120.0):
+                 startup_s: float = 120.0, by_paths: bool = False):
         if hard_s <= soft_s:
             raise ValueError(f"hard_s = {hard_s:g} must exceed soft_s = {soft_s:g}")
         self.workers, self.soft_s, self.hard_s = max(1, int(workers)), float(soft_s), float(hard_s)
@@ -521,6 +634,7 @@ class IsolatedRunner:
         self.options = dict(options or {})
         self.warm_radius, self.keep, self.startup_s = warm_radius, keep, startup_s
         self.ctx = spawn_context()
+        self.by_paths = bool(by_paths)
 
     def _lost_row(self, case: dict, err: WorkerLost) -> dict:
         """The row of a case whose worker died or overran the hard limit."""
@@ -538,7 +652,7 @@ class IsolatedRunner:
 
     def run(self, cases: list[dict], on_result=None) -> list[dict]:
         out = []
-        pool = WorkerPool(_Worker, (self.numerics, self.options, self.warm_radius, self.keep),
+        pool = WorkerPool(_PathWorker if self.by_paths else _Worker, (self.numerics, self.options, self.warm_radius, self.keep),
                           workers=min(self.workers, max(1, len(cases))), hard_s=self.hard_s,
                           startup_s=self.startup_s, ctx=self.ctx)
         try:

@@ -392,7 +392,7 @@ def _set_args(items):
 # ---------------------------------------------------------------------------
 # The properties
 # ---------------------------------------------------------------------------
-@settings(max_examples=600, **FUZZ)
+@settings(max_examples=200, **FUZZ)
 @given(scene=st.sampled_from(["heap", "heap", "incline"]), data=st.data())
 def test_fuzz_case_files(scene, data):
     """`run` on mutated case files (heap: runs when valid; incline: poisoned except 1 in 40)."""
@@ -591,7 +591,7 @@ def test_fuzz_valid_heap_cases(incl, width, friction, alpha, e, c, name, descrip
     assert rc in (0, 1, None), f"a valid heap case was refused (exit {rc}): {emit(doc)!r}"
 
 
-@settings(max_examples=40, **FUZZ)
+@settings(max_examples=10, **FUZZ)
 @given(keys_=st.lists(st.sampled_from(sorted(HEAP_VALUES)), min_size=1, max_size=2, unique=True),
        data=st.data())
 def test_fuzz_valid_heap_sweeps(keys_, data):

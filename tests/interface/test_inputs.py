@@ -265,9 +265,12 @@ def test_cold_start_beyond_the_dense_core_bound_is_answered_quickly(monkeypatch)
     from kinetic_bvp.scenes.incline import solver as S
     monkeypatch.setattr(S, "HOPELESS_COLD_START_S", 2.0)
     sol = solve_case(CONFIGS / "fig1_25deg.yaml", inclination_deg=89.9, holdup=10)
-    assert sol.outcome == "no_start"
+    # the cold start's own search (shooting only) says what was expected; then the path from the
+    # anchor ends at the fold of the dense branch (issue 15), which the outcome names
+    assert sol.outcome == "beyond_fold"
     assert "no dense steady flow is expected" in sol.message and "dense-flow starts were therefore not tried" \
         in sol.message and "Beyond 34.8 deg" in sol.message
+    assert "the branch ends at 28.2140" in sol.message
     assert "dense-core guess" not in sol.message
     assert sol.wall_time_s < 60.0      # not a timing test: the full limit would be 120 s
 

@@ -21,7 +21,7 @@ import _independent as ind
 
 SOFT_S, HARD_S = 8.0, 40.0
 PAPER = dict(restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
-OUTCOMES = {"converged", "solver_failed", "not_verified", "continuation_failed", "no_start", "time_limit",
+OUTCOMES = {"converged", "solver_failed", "not_verified", "continuation_failed", "no_start", "time_limit", "beyond_fold",
             "solver_error", "hard_timeout"}
 
 

@@ -30,7 +30,7 @@ from ...status import Status
 #: Map labels of converged solutions, in the order of precedence used by :func:`classify`.
 CONVERGED_LABELS = ("chain_reaches_depth", "near_jamming", "dilute", "collisional_base", "dense")
 #: Map labels of failures.
-FAILURE_LABELS = ("fold", "continuation_failed", "no_start", "time_limit", "hard_timeout", "solver_failed",
+FAILURE_LABELS = ("fold", "beyond_fold", "continuation_failed", "no_start", "time_limit", "hard_timeout", "solver_failed",
                   "not_verified", "solver_error", "invalid", "not_run")
 
 
@@ -306,6 +306,8 @@ def _failure_reason(label, msg, sol, neighbour, opts, tol) -> str:
                      f"neighbour at {f[3]:g} deg, hold-up {f[4]:g})")
         base = "the branch of steady solutions followed from the converged neighbour ends (a fold)" + where
         return base + (f"; {edge}" if edge else "") + "."
+    if label == "beyond_fold":             # the located end, without the path's legs
+        return msg.split(" Path:")[0].rstrip(". ") + "."
     if label == "no_start":
         parts = []
         if "step too small" in low:

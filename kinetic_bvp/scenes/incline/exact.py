@@ -470,14 +470,22 @@ def stacked_solution(solver, theta, labels, fun, p, pin: bool, st: dict):
         st["x_scale"] = np.asarray(st["x_scale"], float).reshape(-1, 6).max(axis=0)
     return Solution.from_segments(theta, whole, ends, labels, float(p[0]), solver, st)
 
-def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096):
+#: Newton's iteration cap in a continuation step of :func:`continue_exact`: the converging steps
+#: take 3-8 (a tangent predictor); one that needs more is halved instead of pushed on (a
+#: corrector that wanders for 20 iterations near a fold may also land on another branch); full
+#: Newton steps (no line search: see :meth:`~kinetic_bvp.bvp.newton.Workspace.solve_on_mesh`)
+STEP_ITERATIONS = 10
+
+
+def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096, verify: bool = True):
     """Follow an exact-interface solution from sol.theta to theta_to in the exact model itself
     (the stacked problem of its segments; natural-parameter continuation with the tangent
     predictor, Newton corrector and mesh refit of :meth:`continuation`).  After each step the
     segments are read again (:func:`~kinetic_bvp.scenes.incline.exact.segments_topology`); a
     changed topology is solved at that point from the current solution (a layer appearing or
     vanishing on the way).  Returns (Solution or None, PathResult): None where the path
-    stopped, e.g. at a fold of the family (the step fell below ``min_step``)."""
+    stopped, e.g. at a fold of the family (the step fell below ``min_step``).  ``verify``: False
+    returns the solution at theta_to unverified (not finalized: a waypoint of a longer path)."""
     from .solver import incline_path
     nm = solver.numerics
     path = incline_path(sol.theta, theta_to)
@@ -493,7 +501,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
         lab, pin = info["labels"], info["pin"]
         ws = solver.interfaces.workspace(lab, pin)
         start, pg = tangent_predictor(ws, fun, p, path(s0), path(s1))
-        f2, p2, st = ws.solve_on_mesh(path(s1), fun.mesh, start, pg, method="newton")
+        f2, p2, st = ws.solve_on_mesh(path(s1), fun.mesh, start, pg, method="newton", max_iter=STEP_ITERATIONS,
+                                      line_search=False)
         st = dict(st, labels=lab, pin=pin)
         _, whole0, ends0 = topo(fun, p, path(s0), pin)
 
@@ -504,7 +513,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
             start2 = restack(solver, whole0, fun.mesh, new, ifaces, new_pin)
             q0 = np.array([pg[0]] + list(ifaces)
                           + (solver.interfaces.pinned_unknowns(weight, path(s1)) if new_pin else []))
-            f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "newton")
+            f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "newton", max_iter=STEP_ITERATIONS,
+                                          line_search=False)
             return f3, p3, dict(st3, labels=tuple(new), pin=new_pin)
 
         m = len(lab)
@@ -542,7 +552,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
         th = path(s)
 
         def newton(mesh, frm, pf):
-            f2, p2, st = ws.solve_on_mesh(th, mesh, frm, pf, method="newton")
+            f2, p2, st = ws.solve_on_mesh(th, mesh, frm, pf, method="newton", max_iter=STEP_ITERATIONS,
+                                          line_search=False)
             return f2, p2, dict(st, labels=info["labels"], pin=info["pin"])
         return refit(state, lambda f, pp, inf: relative_defect(f, lambda X: ws.rhs(X, pp, th), inf["x_scale"])[0],
                      newton, nm.path_defect_factor * nm.defect_tol if s < 1.0 - 1e-12 else nm.defect_tol,
@@ -556,6 +567,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     fun, p, st = walk.state
     out = stacked_solution(solver, path(1.0), st["labels"], fun, p, st["pin"],
                            dict(st, continuation_steps=walk.steps))
+    if not verify:
+        return out, walk
     out.finalize()
     return solver._refine_unverified(path(1.0), out, out.stats), walk
 

@@ -53,3 +53,12 @@ class Numerics:
         why="exact interfaces (model.branch_width 0) start from the model smoothed by this width (docs/numerics.md)")
     method: str = key('auto', choices=('auto', 'newton', 'ipopt'),
         why="docs/numerics.md")
+    solutions: str = key('default', choices=('default', 'all'),
+        why="'all': also look for the case's other steady solutions, round the ends of its branch within "
+            "2 deg in the inclination (docs/envelope.md, multiplicity); summary.json lists every one found")
+    select_by: str = key('default', choices=('default', 'U', 'H', 'nu_base'),
+        why="which solution is returned when several are found: 'default' the one the default solve "
+            "reaches (the branch followed from the anchor), else the one whose U, H or nu(0) is nearest "
+            "numerics.select_value (implies solutions: all)")
+    select_value: float = key(0.0, interval=(0.0, 1e9, False, False),
+        why="the target of numerics.select_by (U/(gd)^1/2, H/d or the base volume fraction)")

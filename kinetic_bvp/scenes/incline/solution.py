@@ -314,6 +314,8 @@ class Solution:
             "refinement_history": [list(h) for h in st.get("history", [])],
             "switch": self._switch_summary(),
         }
+        if st.get("solutions"):
+            out["solutions"] = st["solutions"]
         if case is not None:
             out["case"] = case
         return out

@@ -478,14 +478,86 @@ class InclineSolver:
         if not comp.converged:
             comp.message = (f"no smoothed start (the switch blended over numerics.homotopy_width = "
                             f"{self.numerics.homotopy_width:g}, the start of the exact interfaces): {comp.message}")
+            if warm is None and cold_fallback:
+                via = self._by_path(theta, comp, t_start)
+                if via is not None:
+                    return via
             return comp
         self._deadline = time.perf_counter() + self.numerics.time_limit_s
         try:
             sol = self.sharpen(theta, comp)
         finally:
             self._deadline = None
+        if sol.converged and (self.numerics.solutions == "all" or self.numerics.select_by != "default") \
+                and not getattr(self, "_anchor_solve", False):
+            sol = self._select(sol)
         sol.wall_time_s = time.perf_counter() - t_start
         return sol
+
+    def _by_path(self, theta, failed: "Solution", t_start: float) -> "Solution | None":
+        """After a failed cold start: the case reached from the anchor (the paper's material at
+        22 deg, :mod:`kinetic_bvp.scenes.incline.paths`) by a path of one-parameter legs, or the
+        statement that the branch followed ends at a located fold before it (outcome
+        ``beyond_fold``), within what is left of numerics.time_limit_s; None if the anchor is the
+        case itself, the hold-up is below one monolayer (no dense flow to follow there), no time is
+        left, or the path fails without a located end (the cold start's own failure then stands,
+        with the path's reason added)."""
+        from . import paths
+        a_theta = inc.theta_vector(**paths.ANCHOR)
+        a_theta[mdl.P.top_pressure:] = theta[mdl.P.top_pressure:]
+        deadline = t_start + self.numerics.time_limit_s      # the case's budget: what the cold start left
+        if np.allclose(a_theta, theta) or float(theta[mdl.P.holdup]) < MONOLAYER_HOLDUP \
+                or time.perf_counter() >= deadline:
+            return None                         # the anchor itself, thinner than one monolayer, or no time left
+        self._anchor_solve = True              # the anchor alone: no search for its other solutions
+        try:
+            anchor = self.solve(a_theta)
+        finally:
+            self._anchor_solve = False
+        if not anchor.converged:
+            return None
+        if time.perf_counter() >= deadline:
+            return None
+        r = paths.reach(self, anchor, theta, deadline=deadline)
+        legs = "; ".join(f"{mdl.PARAMETER_NAMES[q]} {a:.5g} -> {b:.5g} ({st})" for q, a, b, st, _, _ in r.legs)
+        if r.solution is not None:
+            r.solution.message = (f"{r.solution.message} Reached from the anchor ({paths.case_text(a_theta)}) by "
+                                  f"continuation: {legs} (the cold start had failed: {failed.message})")
+            r.solution.wall_time_s = time.perf_counter() - t_start
+            return r.solution
+        if r.beyond_fold:
+            return Solution.failure(theta, self, Status.BEYOND_FOLD,
+                                    f"no steady solution on the branch followed from the anchor "
+                                    f"({paths.case_text(a_theta)}): {r.reason}; the case lies beyond it. "
+                                    f"Path: {legs}. Other branches (dilute flows, found only by shooting) are "
+                                    f"not connected to it; the cold start's own search: {failed.message}",
+                                    time.perf_counter() - t_start)
+        failed.message += f" A path from the anchor failed too: {r.reason}."
+        return None
+
+    def _select(self, sol: "Solution") -> "Solution":
+        """numerics.solutions 'all' / select_by: every solution found round the ends of the default
+        solution's branch (:func:`kinetic_bvp.scenes.incline.paths.solutions_across_folds`), the one
+        returned chosen by numerics.select_by; the list goes into stats['solutions']."""
+        from . import paths
+        found = paths.solutions_across_folds(self, sol)
+        nm = self.numerics
+
+        def metric(s):
+            return {"U": s.U, "H": s.H, "nu_base": float(s.profiles["nu"][0])}.get(nm.select_by, math.nan)
+        pick = 0
+        if nm.select_by != "default":
+            pick = int(np.argmin([abs(metric(s) - nm.select_value) for s, _ in found]))
+        rows = [{"H_over_d": s.H, "U_over_sqrt_gd": s.U, "nu_base": float(s.profiles["nu"][0]),
+                 "segments": s.stats.get("segments_text", ""), "found": how, "returned": i == pick}
+                for i, (s, how) in enumerate(found)]
+        rule = ("the default solve's (the branch followed from the anchor)" if nm.select_by == "default"
+                else f"the one with {nm.select_by} nearest {nm.select_value:g}")
+        out = found[pick][0]
+        out.stats["solutions"] = {"found": len(found), "rule": rule, "list": rows,
+                                  "searched": "round the ends of the branch within 2 deg in the inclination"}
+        out.message = (f"{out.message} {len(found)} steady solution(s) found; returned: {rule}.").strip()
+        return out
 
     def sharpen(self, theta, comp: "Solution", max_passes: int = 3) -> "Solution":
         """The exact-interface solution from the converged smoothed solution ``comp``
@@ -493,11 +565,12 @@ class InclineSolver:
         from . import exact
         return exact.sharpen(self, theta, comp, max_passes)
 
-    def continue_exact(self, sol: "Solution", theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096):
+    def continue_exact(self, sol: "Solution", theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096,
+                       verify: bool = True):
         """Follow an exact-interface solution to theta_to in the exact model itself
         (:func:`kinetic_bvp.scenes.incline.exact.continue_exact`): (Solution or None, PathResult)."""
         from . import exact
-        return exact.continue_exact(self, sol, theta_to, max_steps, min_step)
+        return exact.continue_exact(self, sol, theta_to, max_steps, min_step, verify)
 
     def _beyond_dense_core(self, theta) -> dict | None:
         """The a-priori expectation (:func:`kinetic_bvp.scenes.incline.diagnosis.expectation`) if it rules out a

@@ -1,0 +1,482 @@
+"""A path to any case from a solution on the branch of the anchor, and what ends it (issue 15).
+
+The paper's material at a moderate slope (:data:`ANCHOR`) converges from the usual cold start.
+Any other case is reached from it, or from a solution already reached from it, by continuation
+in the exact model (:meth:`InclineSolver.continue_exact`, topology changes included) along a path
+of **legs that change one parameter each** (:func:`plan`):
+
+* first the legs that move *away* from the dense branch's upper fold (:data:`AWAY`: a lower
+  inclination, a larger hold-up, a smaller restitution or chain constant, a bumpier base; the
+  fold curves of docs/envelope.md: the fold inclination falls with e and c and rises with the
+  hold-up), then the others, the inclination last;
+* so a path that ends at a fold ends, where it can, in the inclination at the case's own
+  material and hold-up ("beyond the fold at 28.214 deg for hold-up 10").
+
+Where a leg cannot go on, the end of the branch is **located** in that leg's parameter
+(:func:`locate_end`): the junction where a pinned base's dense weight reaches 0 (the corner
+fold of the exact model, :func:`kinetic_bvp.bvp.arclength.locate_where`), else a smooth fold
+(:func:`kinetic_bvp.bvp.arclength.locate_fold`).  A located end on the way to the case is a
+statement about the model: no steady solution on this branch at the case (:class:`Reached`,
+``beyond_fold``).  A leg that stops without a located end is a named numerical failure.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...bvp import arclength as al
+from ...bvp.error import relative_defect
+from ...bvp.mesh import MeshFunction, equidistribute, halved
+from ...physics import model as mdl
+
+P = mdl.P
+#: per parameter index: the sign of the step that moves the dense branch away from its upper fold
+#: (0: unknown, moved with the safe legs)
+AWAY = {P.inclination_rad: -1, P.holdup: +1, P.restitution: -1, P.chain_constant: -1, P.bumpiness: +1,
+        P.top_pressure: 0, P.top_flux_coefficient: 0}
+#: the order of the safe legs; the other legs follow in reverse order (the inclination last)
+ORDER = (P.top_pressure, P.top_flux_coefficient, P.inclination_rad, P.holdup, P.restitution,
+         P.chain_constant, P.bumpiness)
+#: the anchor: the paper's material at 22 deg and hold-up 5 (converges from the dense-core guess)
+ANCHOR = dict(inclination_deg=22.0, holdup=5.0, restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
+
+
+def parameter_text(k: int, value: float) -> str:
+    name = mdl.PARAMETER_NAMES[k]
+    if k == P.inclination_rad:
+        return f"{math.degrees(value):.6f} deg"
+    return f"{name} {value:.6g}"
+
+
+def case_text(theta) -> str:
+    th = np.asarray(theta, float)
+    return (f"{math.degrees(th[P.inclination_rad]):.4g} deg, hold-up {th[P.holdup]:.4g}, e {th[P.restitution]:.4g}, "
+            f"c {th[P.chain_constant]:.4g}, psi {th[P.bumpiness]:.4g}")
+
+
+#: a path whose material legs step towards the fold first lowers the inclination to this far below
+#: the dense-core bound of eq. (26) for the case's material (and not below :data:`LOWEST_DEG`), so that
+#: the branch ends, if it does, in the last leg, in the inclination, at the case's own material
+BELOW_DENSE_CORE_BOUND_DEG = 6.0
+LOWEST_DEG = 15.0
+
+
+def safe_inclination(theta_from, theta_to, options=None) -> float | None:
+    """The inclination (rad) the material legs of a path are walked at, if lower than both ends:
+    :data:`BELOW_DENSE_CORE_BOUND_DEG` below eq. (26)'s bound for theta_to's material, where a
+    material leg steps towards the fold (:data:`AWAY`); None otherwise."""
+    from .diagnosis import dense_core_max_inclination_deg
+    a, b = np.asarray(theta_from, float), np.asarray(theta_to, float)
+    risky = any(not math.isclose(a[k], b[k], rel_tol=1e-12) and AWAY[k] and np.sign(b[k] - a[k]) != AWAY[k]
+                for k in (P.restitution, P.chain_constant, P.bumpiness))
+    if not risky:
+        return None
+    try:
+        bound = dense_core_max_inclination_deg(float(b[P.restitution]), float(b[P.chain_constant]), options)
+    except (ArithmeticError, ValueError):
+        return None
+    low = math.radians(max(LOWEST_DEG, bound - BELOW_DENSE_CORE_BOUND_DEG)) if math.isfinite(bound) else None
+    if low is None or low >= min(a[P.inclination_rad], b[P.inclination_rad]):
+        return None
+    return low
+
+
+def plan(theta_from, theta_to, low: float | None = None) -> list:
+    """The legs [(k, value), ...] from theta_from to theta_to, one parameter each: first those
+    that step away from the upper fold (:data:`AWAY`), in :data:`ORDER`, then the rest in reverse
+    (the inclination last).  ``low``: an inclination (rad) below both ends to walk the other legs
+    at (:func:`safe_inclination`): the first leg goes down to it, the last back up."""
+    a, b = np.asarray(theta_from, float), np.asarray(theta_to, float)
+    if low is not None:
+        mid = a.copy()
+        mid[P.inclination_rad] = low
+        rest = plan(mid, b)
+        return [(P.inclination_rad, float(low))] + rest
+    moved = [k for k in ORDER if not math.isclose(a[k], b[k], rel_tol=1e-12, abs_tol=1e-14)]
+    safe = [k for k in moved if AWAY[k] == 0 or np.sign(b[k] - a[k]) == AWAY[k]]
+    risky = [k for k in reversed(ORDER) if k in moved and k not in safe]
+    return [(k, float(b[k])) for k in safe + risky]
+
+
+@dataclass
+class End:
+    """A located end of a branch on a leg: the parameter k's value there, and how it was found."""
+
+    k: int
+    value: float
+    kind: str                  # "junction" (a pinned base's weight at 0), "fold" (smooth) or "edge"
+    theta: np.ndarray
+    H: float
+    residual: float
+    iterations: int
+    segments: tuple
+    intervals: int = 0          # of the stacked mesh it was located on
+    change_on_halving: float = math.nan    # |value on the mesh halved - value| (an edge: its bracket)
+    fun: object = None          # the solution there (the stacked problem of ``segments``)
+    p: object = None
+    pinned: bool = False
+
+    def text(self) -> str:
+        kind = {"junction": "where the base's dense weight reaches 0 and no collisional base layer continues "
+                            "it (a corner fold)",
+                "fold": "at a smooth fold",
+                "edge": "where a segment's interior reaches a switch (the segments read from the solution "
+                        "change) and no neighbouring topology continues it"}[self.kind]
+        if self.kind == "edge":
+            how = (f"bracketed to {self.change_on_halving:.1e} on {self.intervals} intervals (the reading of "
+                   "the segments at the mesh nodes; not repeated on a halved mesh)")
+        else:
+            how = f"located on {self.intervals} intervals, moving {self.change_on_halving:.1e} when they are halved"
+        return f"{parameter_text(self.k, self.value)} ({case_text(self.theta)}, H/d {self.H:.4g}), {kind}; {how}"
+
+
+@dataclass
+class Reached:
+    """The outcome of :func:`reach`: the solution at the case (or None), the legs walked, and
+    where the branch ended (``end``) when it ended before the case."""
+
+    solution: object
+    legs: list = field(default_factory=list)        # (k, from, to, status, steps, seconds)
+    end: End | None = None
+    reason: str = ""
+    last: object = None                             # the last verified solution reached (the start, or the case)
+    near_end: object = None                         # the last point of the walk before the end (unverified)
+
+    @property
+    def beyond_fold(self) -> bool:
+        return self.solution is None and self.end is not None
+
+
+def _leg_theta(theta, k, value):
+    th = np.asarray(theta, float).copy()
+    th[k] = value
+    return th
+
+
+def layer_family(solver, labels, fun, p, theta, k: int):
+    """At a junction (a pinned base's weight 0: the solution (fun, p) of the pinned problem of
+    ``labels`` at ``theta``), the family with a collisional base layer of thickness 0 there (the
+    problem of (0,) + labels; the same solution): (its solution (fun, p), d(layer)/d(theta[k]) from
+    its tangent), or (None, NaN) if that problem does not solve at the junction."""
+    from ...bvp.continuation import tangent_predictor
+    from ...bvp.stacked import unstack
+    from .exact import restack
+    _, whole, ends = unstack(fun, p, 6, 1)
+    new = (0,) + tuple(labels)
+    ifaces = [0.0] + list(ends[1:-1])
+    ws = solver.interfaces.workspace(new, False)
+    start = restack(solver, whole, fun.mesh, new, ifaces, False)
+    f2, p2, st = ws.solve_on_mesh(theta, fun.mesh, start, np.array([p[0]] + ifaces), "newton")
+    if not (st["success"] or st["status"] == "left physical range"):     # a layer of 0: on its bound
+        return None, math.nan
+    dlam = 1e-6 * max(1.0, abs(float(theta[k])))
+    _, p3 = tangent_predictor(ws, f2, p2, theta, _leg_theta(theta, k, float(theta[k]) + dlam))
+    return (f2, p2), (float(p3[1]) - float(p2[1])) / dlam
+
+
+def _layer_tangent(solver, labels, fun, p, theta, k: int) -> tuple:
+    """(d(layer)/d(theta[k]), 0) of :func:`layer_family` (NaN if it does not solve)."""
+    return layer_family(solver, labels, fun, p, theta, k)[1], 0.0
+
+
+def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True) -> End | None:
+    """The end of the branch through ``state`` = (fun, p, info) at ``th`` in the direction of
+    theta[k] = ``value``, if one lies ahead, before ``value``: the junction where a pinned base's
+    dense weight reaches 0 and the family with a collisional base layer starting there runs back
+    (its layer grows backwards: a corner fold of the exact model), else a smooth fold
+    (:func:`~kinetic_bvp.bvp.arclength.locate_fold`).  None if neither is located ahead (a
+    junction through which the branch goes on in the other topology is not an end).  ``allow_edge``:
+    look for an edge (:func:`topology_edge`) too, only where the walk stopped with its finest step
+    (a coarse walk also stops at changes of segments it would pass with shorter steps)."""
+    fun, p, info = state
+    labels, pin = tuple(info["labels"]), bool(info["pin"])
+    lam0, direction = float(th[k]), np.sign(value - float(th[k]))
+    ws = solver.interfaces.workspace(labels, pin)
+    m = len(labels)
+
+    def ahead(lam):
+        return (lam - lam0) * direction >= -1e-9 * max(1.0, abs(lam0)) and (value - lam) * direction >= 0
+
+    def locate(kind, fun, p, th):
+        if kind == "junction":
+            return al.locate_where(ws, fun, p, th, k, m, 0.0)
+        try:
+            return al.locate_fold(ws, fun, p, th, k, max_iter=12)
+        except (RuntimeError, ValueError, np.linalg.LinAlgError):
+            return None
+
+    kind = None
+    if pin:
+        j = locate("junction", fun, p, th)
+        if j.converged and ahead(float(j.lam)):
+            thj = _leg_theta(th, k, float(j.lam))
+            slope, _ = _layer_tangent(solver, labels, j.fun, j.p, thj, k)
+            if not (np.isfinite(slope) and slope * direction < 0):
+                return None              # the layer grows ahead: a change of topology, not an end
+            kind = "junction"
+    if kind is None:
+        j = locate("fold", fun, p, th)
+        if j is None or not (j.converged and np.isfinite(j.lam) and ahead(float(j.lam))):
+            return topology_edge(solver, state, th, k, value) if allow_edge else None
+        kind = "fold"
+    j, n_int, change = _accurate(solver, ws, lambda f, q, t: locate(kind, f, q, t), j, th, k, info.get("x_scale"))
+    if j is None:
+        return None
+    return End(k, float(j.lam), kind, _leg_theta(th, k, float(j.lam)), float(j.p[0]), float(j.residual),
+               int(j.iterations), labels, n_int, change, j.fun, np.asarray(j.p, float), pin)
+
+
+def topology_edge(solver, state, th, k: int, value: float, bisections: int = 22) -> End | None:
+    """Where the family of ``state``'s segments stops being the solution ahead of ``th`` in
+    theta[k] (towards ``value``) without a fold: its own problem still solves, but the segments
+    read from the solution differ (a segment's interior reaches a switch: a dense core loosening
+    to nu_switch throughout, as a thick core does at the bound of eq. (26)), and
+    :meth:`continue_exact` found no neighbouring topology to go on in.  Bracketed by steps of
+    2^-12 .. 1 of the rest of the leg and bisected on the family's own problem (Newton from the
+    nearest valid solution with the tangent predictor) to 2^-22 of the bracket (at most 2^-34 of the leg); None if the
+    family stays valid up to ``value`` or fails to solve before its segments change."""
+    from ...bvp.continuation import tangent_predictor
+    from .exact import stacked_topology
+    fun, p, info = state
+    labels, pin = tuple(info["labels"]), bool(info["pin"])
+    ws = solver.interfaces.workspace(labels, pin)
+    lam0 = float(th[k])
+
+    def at(frm, lam):
+        f0, p0, l0 = frm
+        t = _leg_theta(th, k, lam)
+        start, pg = tangent_predictor(ws, f0, p0, _leg_theta(th, k, l0), t)
+        f2, p2, st = ws.solve_on_mesh(t, f0.mesh, start, pg, "newton", max_iter=12, line_search=False)
+        if not st["success"]:
+            return None, st
+        same = stacked_topology(solver, f2, p2, t, pin)[0] == labels
+        return ((f2, p2, lam) if same else False), st
+
+    good, bad, its = (fun, np.asarray(p, float), lam0), None, 0
+    for i in range(12, 7, -1):               # within 2^-8 of the rest of the leg: where the walk stopped
+        lam = lam0 + (value - lam0) * 2.0 ** -i
+        r, st = at(good, lam)
+        its += st["iterations"]
+        if r is None:
+            return None
+        if r is False:
+            bad = lam
+            break
+        good = r
+    if bad is None:
+        return None
+    for _ in range(bisections):
+        mid = 0.5 * (good[2] + bad)
+        r, st = at(good, mid)
+        its += st["iterations"]
+        if r is None:
+            return None
+        if r is False:
+            bad = mid
+        else:
+            good = r
+    f, q, lam = good
+    t = _leg_theta(th, k, lam)
+    g = np.max(np.abs(np.asarray(ws.solve_on_mesh(t, f.mesh, f, q, "newton", max_iter=3,
+                                                  line_search=False)[2].get("g", [np.inf]))))
+    return End(k, float(lam), "edge", t, float(q[0]), float(g), its, labels, f.N, abs(bad - lam), f, q, pin)
+
+
+def _resampled(ws, fun, mesh):
+    col = ws.collocation(len(mesh) - 1)
+    vals = col.start_values(fun, mesh)
+    return MeshFunction(np.asarray(mesh, float), col.tau, vals[:, :-1], vals[:, -1])
+
+
+def _accurate(solver, ws, locate, j, th, k: int, x_scale, max_passes: int = 4):
+    """The located end ``j`` again on a mesh fitted to it (its defect equidistributed until below
+    numerics.defect_tol; the walk's meshes are only refitted at path_defect_factor times that),
+    then on that mesh halved: (the end on the fitted mesh, its intervals, |change on halving|);
+    (None, ...) if it is lost on the way."""
+    nm = solver.numerics
+    scale = np.ones(1) if x_scale is None else np.asarray(x_scale, float).reshape(-1)
+    if scale.size not in (1, ws.bvp.n_x):
+        scale = np.ones(1)
+
+    def defect(jj):
+        t = _leg_theta(th, k, float(jj.lam))
+        return relative_defect(jj.fun, lambda X: ws.rhs(X, jj.p, t), scale)[0]
+
+    for _ in range(max_passes):
+        err = defect(j)
+        if np.all(np.isfinite(err)) and err.max() <= nm.defect_tol:
+            break
+        n = min(2 * j.fun.N, nm.max_intervals) if err.max() > 10 * nm.defect_tol else j.fun.N
+        mesh = equidistribute(j.fun.mesh, err, nm.degree + 1, n)
+        j2 = locate(_resampled(ws, j.fun, mesh), j.p, _leg_theta(th, k, float(j.lam)))
+        if j2 is None or not j2.converged:
+            return None, 0, math.nan
+        j = j2
+    if 2 * j.fun.N > nm.max_intervals:
+        return j, j.fun.N, math.nan
+    j2 = locate(_resampled(ws, j.fun, halved(j.fun.mesh)), j.p, _leg_theta(th, k, float(j.lam)))
+    change = abs(float(j2.lam) - float(j.lam)) if j2 is not None and j2.converged else math.nan
+    return j, j.fun.N, change
+
+
+#: the smallest steps (fractions of a leg) of the successive attempts of a leg: a short walk
+#: first, then the end is located from where it stopped; closer only if it was not located
+MIN_STEPS = (1.0 / 64, 1.0 / 4096)
+
+
+@dataclass
+class Leg:
+    """One leg of a path (:func:`walk_leg`): the solution at its end, or where the branch ended."""
+
+    k: int
+    start: float
+    value: float
+    solution: object = None         # at the leg's end (verified by continue_exact), or None
+    end: End | None = None          # the located end of the branch on the leg
+    near_end: object = None         # the walk's last point before the end (unverified)
+    reached: object = None          # the last point reached (unverified), when it stopped unlocated
+    status: str = ""
+    steps: int = 0
+    seconds: float = 0.0
+
+    def row(self) -> tuple:
+        return (self.k, self.start, self.value, self.status, self.steps, self.seconds)
+
+
+def walk_leg(solver, sol, k: int, value: float, verify: bool = True) -> Leg:
+    """Continue ``sol`` to theta[k] = value (:meth:`continue_exact`, a short walk first, see
+    :data:`MIN_STEPS`); where it stops, locate the end ahead (:func:`locate_end`).  ``verify``:
+    False leaves the leg's end unverified (a waypoint)."""
+    from .exact import stacked_solution
+    from .solver import incline_path
+    t0 = time.perf_counter()
+    leg = Leg(k, float(sol.theta[k]), float(value))
+    target = _leg_theta(sol.theta, k, value)
+    here = sol
+    for ms in MIN_STEPS:
+        new, walk = solver.continue_exact(here, target, min_step=ms, verify=verify)
+        leg.steps += walk.steps
+        if new is not None:
+            leg.solution, leg.status = new, walk.status
+            break
+        th = incline_path(here.theta, target)(walk.reached)
+        fun, p, info = walk.state
+        here = stacked_solution(solver, th, info["labels"], fun, p, info["pin"], dict(info))
+        end = locate_end(solver, walk.state, th, k, value, allow_edge=ms == MIN_STEPS[-1])
+        if end is not None:
+            leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
+            break
+        leg.reached, leg.status = here, walk.status
+    leg.seconds = time.perf_counter() - t0
+    return leg
+
+
+def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
+    """Continue the exact-interface solution ``sol`` to ``theta_to`` along :func:`plan`'s legs.
+    Returns :class:`Reached`: the verified solution at theta_to, or the located end of the
+    branch on the leg where it stopped, or (neither) the reason the path failed."""
+    if not getattr(solver, "exact", False) or "stacked" not in getattr(sol, "stats", {}):
+        raise ValueError("paths follow exact-interface solutions (model.branch_width = 0 and model.chain_width = 0, "
+                         "the defaults); this solver or solution is smoothed")
+    out = Reached(None, last=sol)
+    theta_to = np.asarray(theta_to, float)
+    legs = plan(sol.theta, theta_to, safe_inclination(sol.theta, theta_to, solver.options))
+    for i, (k, value) in enumerate(legs):
+        if deadline is not None and time.perf_counter() > deadline:
+            out.reason = "time limit"
+            return out
+        final = i == len(legs) - 1
+        leg = walk_leg(solver, sol, k, value, verify=final)       # the waypoints are not verified
+        out.legs.append(leg.row())
+        if leg.end is not None:
+            out.end, out.near_end = leg.end, leg.near_end
+            out.reason = f"the branch ends at {leg.end.text()}"
+            return out
+        new = leg.solution
+        if new is None:
+            out.reason = (f"continuation in {mdl.PARAMETER_NAMES[k]} from {leg.start:.6g} towards {value:.6g} "
+                          f"stopped at {leg.reached.theta[k]:.6g} ({leg.status}) and no fold or junction was "
+                          "located ahead of it")
+            return out
+        if final and not new.converged:
+            out.reason = f"the leg in {mdl.PARAMETER_NAMES[k]} ended unverified: {new.message}"
+            return out
+        sol = new
+        if final:
+            out.last = new
+    out.solution = sol
+    return out
+
+
+def distinct(a, b, rtol: float = 1e-6) -> bool:
+    """Two solutions of one case differ (depth or mean velocity by more than ``rtol``)."""
+    return not (math.isclose(a.H, b.H, rel_tol=rtol) and math.isclose(a.U, b.U, rel_tol=rtol))
+
+
+def solutions_across_folds(solver, sol, k: int = P.inclination_rad, span: float = math.radians(2.0),
+                           max_solutions: int = 6) -> list:
+    """The steady solutions at ``sol``'s case found by going round the ends of its branch in
+    theta[k] within ``span`` on either side (:func:`walk_leg` to theta[k] +- span, and at a located
+    junction or smooth fold :func:`other_side` back to the case), and likewise from each solution
+    found: [(Solution, how it was found)], ``sol`` first."""
+    found = [(sol, "the default solve")]
+    queue = [(sol, "the default solve")]
+    lam0 = float(sol.theta[k])
+    while queue and len(found) < max_solutions:
+        cur, how = queue.pop(0)
+        for d in (+1, -1):
+            leg = walk_leg(solver, cur, k, lam0 + d * span)
+            if leg.end is None or leg.end.kind not in ("junction", "fold"):
+                continue
+            other = other_side(solver, leg.end, sol.theta)
+            if other is None or not all(distinct(other, s) for s, _ in found):
+                continue
+            what = f"round the {leg.end.kind} at {parameter_text(k, leg.end.value)} from {how}"
+            found.append((other, what))
+            queue.append((other, what))
+    return found
+
+
+def other_side(solver, end: End, theta_back, fraction: float = 1e-3):
+    """The solution on the far side of the located ``end`` (a junction or a smooth fold of the
+    branch a path followed), continued back to ``theta_back`` (the case): another steady solution
+    there, or None.  At a junction the far side is the family with a collisional base layer
+    (:func:`layer_family`), started a ``fraction`` of the way back with the layer its tangent gives;
+    at a smooth fold the branch is followed round it by pseudo-arclength
+    (:func:`~kinetic_bvp.bvp.arclength.follow_branch`, two steps past the fold)."""
+    from .exact import stacked_solution
+    k = end.k
+    back = float(np.asarray(theta_back, float)[k])
+    lam_j = end.value
+    if end.kind == "junction":
+        fam, slope = layer_family(solver, end.segments, end.fun, end.p, end.theta, k)
+        if fam is None or not np.isfinite(slope):
+            return None
+        lam = lam_j + fraction * (back - lam_j)
+        f2, p2 = fam
+        p3 = np.asarray(p2, float).copy()
+        p3[1] = slope * (lam - lam_j)
+        if p3[1] <= 0:
+            return None
+        labels = (0,) + tuple(end.segments)
+        ws = solver.interfaces.workspace(labels, False)
+        th = _leg_theta(end.theta, k, lam)
+        f3, p3, st = ws.solve_on_mesh(th, f2.mesh, f2, p3, "newton", max_iter=20, line_search=False)
+        if not st["success"]:
+            return None
+        start = stacked_solution(solver, th, labels, f3, p3, False, dict(st))
+    elif end.kind == "fold":
+        ws = solver.interfaces.workspace(end.segments, end.pinned)
+        b = al.follow_branch(ws, end.fun, end.p, end.theta, k, direction=int(np.sign(back - lam_j)), ds=0.02,
+                             max_steps=4, locate=False)
+        if len(b.points) < 2:
+            return None
+        q = b.points[-1]
+        start = stacked_solution(solver, _leg_theta(end.theta, k, q.lam), end.segments, q.fun, q.p, end.pinned, {})
+    else:
+        return None
+    new, _ = solver.continue_exact(start, np.asarray(theta_back, float))
+    return new if new is not None and new.converged else None

@@ -1,0 +1,136 @@
+"""Paths to any case from the anchor and what ends them (issue 15; kinetic_bvp.scenes.incline.paths).
+
+The planned legs; the branch of the paper's material followed through its ends: the corner fold at
+hold-up 10 (the junction of scripts/folds.py, 28.2140180892 deg) and the smooth fold of the thin
+flows (hold-up 1.52, 26.9337850326 deg), each located to 1e-6 relative and stable under halving of
+the mesh; the other solution at 28 deg found round the fold; a cold solve beyond the fold answers
+``beyond_fold`` with the fold's coordinates."""
+import math
+
+import numpy as np
+import pytest
+
+from kinetic_bvp import solve_case
+from kinetic_bvp.physics import model as mdl
+from kinetic_bvp.scenes.incline import paths
+from kinetic_bvp.scenes.incline.problem import theta_vector
+from kinetic_bvp.status import Status
+
+P = mdl.P
+MAT = (0.6, 0.5, math.pi / 3)
+CASE = "configs/fig1_28deg.yaml"
+
+
+def test_legs_step_away_from_the_fold_first_and_end_in_the_inclination():
+    a = theta_vector(22.0, 5.0, 0.6, 0.5, math.pi / 3)
+    b = theta_vector(30.0, 50.0, 0.4, 0.8, 0.5)
+    legs = paths.plan(a, b)
+    assert [k for k, _ in legs] == [P.holdup, P.restitution, P.bumpiness, P.chain_constant, P.inclination_rad]
+    assert legs[-1][1] == pytest.approx(math.radians(30.0))
+    # a lower target inclination is walked first (away from the fold); nothing that does not move
+    legs = paths.plan(b, a)
+    assert [k for k, _ in legs] == [P.inclination_rad, P.chain_constant, P.bumpiness, P.restitution, P.holdup]
+    assert paths.plan(a, a) == []
+    # a material that moves towards the fold is walked at a lower inclination: eq. (26)'s bound for
+    # e = 0.9, c = 0.5 is 22.668 deg, so down to 22.668 - 6 deg first, then back up last
+    c = theta_vector(25.0, 5.0, 0.9, 0.5, math.pi / 3)
+    low = paths.safe_inclination(a, c)
+    assert math.degrees(low) == pytest.approx(22.667834 - 6.0, abs=1e-5)
+    legs = paths.plan(a, c, low)
+    assert legs[0] == (P.inclination_rad, low) and legs[-1] == (P.inclination_rad, pytest.approx(math.radians(25.0)))
+    assert paths.safe_inclination(c, a) is None           # e falling: away from the fold, no detour
+
+
+@pytest.fixture(scope="module")
+def dense_28():
+    b = solve_case(CASE, inclination_deg=28.0, holdup=10.0)
+    assert b.converged and b.segments[0] != 0
+    return b
+
+
+def test_a_path_past_the_fold_ends_at_the_located_junction(dense_28):
+    b = dense_28
+    r = paths.reach(b.solver, b, theta_vector(29.0, 10.0, *MAT))
+    assert r.solution is None and r.beyond_fold
+    end = r.end
+    assert end.kind == "junction" and end.k == P.inclination_rad
+    # scripts/folds.py's value (docs/envelope.md), to 1e-6 relative, and its discretisation error
+    assert math.degrees(end.value) == pytest.approx(28.2140180892, rel=1e-6)
+    assert 0.0 < end.change_on_halving < 1e-8               # the mesh halved moves it, by round-off
+    assert "28.214018 deg" in r.reason and "corner fold" in r.reason
+    # the walk's last point lies before the end, on the same side as the start
+    assert r.near_end.theta[P.inclination_rad] < end.value
+
+
+@pytest.fixture(scope="module")
+def nearest_u20():
+    # numerics.select_by: every solution round the ends of the default's branch is looked for, and
+    # the one with U nearest 20 is returned
+    s = solve_case(CASE, inclination_deg=28.0, holdup=10.0, **{"numerics.select_by": "U", "numerics.select_value": 20})
+    assert s.converged
+    return s
+
+
+def test_the_other_solution_at_28_deg_is_found_round_the_fold(dense_28, nearest_u20):
+    b, a = dense_28, nearest_u20
+    summ = a.summary()["solutions"]
+    assert summ["found"] == 2 and [r["returned"] for r in summ["list"]] == [False, True]
+    assert "junction at 28.214018 deg" in summ["list"][1]["found"] and "U nearest 20" in summ["rule"]
+    assert summ["list"][0]["H_over_d"] == pytest.approx(b.H, rel=1e-9)       # the default solve's first
+    assert np.isclose(summ["list"][1]["U_over_sqrt_gd"], a.U)
+    # the flow with a collisional base layer: deeper and faster than the dense-based default
+    assert a.segments[0] == 0 and b.segments[0] != 0
+    assert a.H > b.H and a.U > b.U
+    # the same solution as the cold solve that lands on it (tests/scenes/test_incline_folds.py)
+    ref = solve_case(CASE, inclination_deg=28.0, holdup=10.0, **{"numerics.defect_tol": 1e-6})
+    assert ref.segments[0] == 0
+    assert a.H == pytest.approx(ref.H, rel=1e-5) and a.U == pytest.approx(ref.U, rel=1e-4)
+
+
+def test_the_thin_flows_end_at_a_smooth_fold_located_exactly():
+    s = solve_case(CASE, inclination_deg=26.5, holdup=1.52)
+    assert s.converged
+    r = paths.reach(s.solver, s, theta_vector(27.5, 1.52, *MAT))
+    assert r.beyond_fold and r.end.kind == "fold"
+    assert math.degrees(r.end.value) == pytest.approx(26.9337850326, rel=1e-6)
+    assert 0.0 < r.end.change_on_halving < 1e-8
+
+
+def test_a_cold_solve_beyond_the_fold_names_it(monkeypatch):
+    # 33 deg is beyond the dense-core bound of eq. (26) (31.8 deg): the cold start only shoots, within
+    # its short budget (1 s here), and fails; the path from the anchor, in what is left of
+    # numerics.time_limit_s, then ends at the junction, and the outcome says so with its coordinates
+    from kinetic_bvp.scenes.incline import solver as S
+    monkeypatch.setattr(S, "HOPELESS_COLD_START_S", 1.0)
+    beyond = solve_case(CASE, inclination_deg=33.0, holdup=10.0)
+    assert beyond.outcome == Status.BEYOND_FOLD and not beyond.converged
+    assert "28.214018 deg" in beyond.message and "beyond it" in beyond.message
+    assert beyond.fun is None and not np.isfinite(beyond.H)
+
+
+def test_a_dense_core_that_loosens_to_the_switch_ends_its_branch_at_an_edge():
+    # e 0.449, c 0.899, psi 0.826 (stress-run case c0420 at hold-up 9.19): going up in inclination
+    # the dense core's volume fraction falls to the 0.49 switch throughout, just below the bound of
+    # eq. (26) for this material (28.650 deg); no fold, and no neighbouring topology goes on
+    from kinetic_bvp.scenes.incline.diagnosis import dense_core_max_inclination_deg
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    mat = (0.4494, 0.8988, 0.82578)
+    r = paths.reach(a.solver, a, theta_vector(31.872, 9.188, *mat))
+    assert r.beyond_fold and r.end.kind == "edge" and r.end.k == P.inclination_rad
+    bound = dense_core_max_inclination_deg(mat[0], mat[1])
+    assert 0.0 < bound - math.degrees(r.end.value) < 0.1
+    assert r.end.change_on_halving < 1e-7                  # the bisection's bracket (rad)
+    assert "segment's interior reaches a switch" in r.reason
+
+
+def test_full_newton_steps_from_a_continuation_start_converge_where_the_damped_ones_creep(dense_28):
+    # numerics.md: CasADi's Newton damps a step that raises the residual; from the 28-deg solution
+    # moved to 28.05 deg (zeroth order) full steps converge in a few iterations
+    b = dense_28
+    sk = b.stats["stacked"]
+    ws = b.solver.interfaces.workspace(sk.labels, sk.pinned)
+    th = theta_vector(28.05, 10.0, *MAT)
+    _, _, full = ws.solve_on_mesh(th, sk.fun.mesh, sk.fun, sk.p, "newton", max_iter=10, line_search=False)
+    assert full["success"] and full["iterations"] <= 6
+    _, _, damped = ws.solve_on_mesh(th, sk.fun.mesh, sk.fun, sk.p, "newton", max_iter=10)
+    assert not damped["success"]              # the damped iteration has not converged in 10
