@@ -101,8 +101,6 @@ class _System:
         self.theta = np.asarray(theta, float).copy()
         self.lam_scale = float(lam_scale)
         self.w0 = col.encode(vals, p, self.xs, self.ps)
-        self._jac = col.jac_g_fun()
-        self._dth = col.theta_jacobian()
 
     def P(self, lam: float) -> np.ndarray:
         th = self.theta.copy()
@@ -113,11 +111,12 @@ class _System:
         """(J as scipy CSC, g, dg/dlambda) at (w, lambda)."""
         import scipy.sparse as sps
         P = self.P(lam)
-        J, g = self._jac(w, P)
+        _, jac, dth = self.col.numeric()
+        J, g = jac(w, P)
         J = ca.DM(J)
         colind, row = J.sparsity().get_ccs()
         Js = sps.csc_matrix((np.array(J.nonzeros()), np.array(row), np.array(colind)), shape=J.shape)
-        gl = np.array(self._dth(w, P)[:, self.k]).ravel()
+        gl = np.array(dth(w, P)[:, self.k]).ravel()
         return Js, np.array(g).ravel(), gl
 
     def decode(self, w):

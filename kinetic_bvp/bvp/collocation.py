@@ -59,6 +59,72 @@ def collocation_matrices(degree: int, scheme: str):
     return tau, C, D, B
 
 
+def interval_function(bvp: BVP, degree: int, scheme: str) -> ca.Function:
+    """The K collocation equations and the continuity condition of one interval (SX).
+
+    Inputs: the scaled node values [x_i, X_i1..X_iK] (stacked), the scaled start of
+    the next interval, h_i, x_scale, p (physical), theta.  Output, stacked: for
+    j = 1..K, (sum_r C_rj z_r) / h - f(x_scale z_j) / x_scale, then sum_r D_r z_r - z_next.
+    The collocation rows are divided by h so that they measure the ODE residual itself:
+    a tolerance on them means the same on a mesh of 10 or of 10,000 intervals.
+    """
+    _, C, D, _ = collocation_matrices(degree, scheme)
+    K, nx = degree, bvp.n_x
+    z = ca.SX.sym("z", nx * (K + 1))
+    zn = ca.SX.sym("z_next", nx)
+    h = ca.SX.sym("h")
+    xs = ca.SX.sym("x_scale", nx)
+    p = ca.SX.sym("p", bvp.n_p)
+    th = ca.SX.sym("theta", bvp.n_theta)
+    zr = [z[r * nx:(r + 1) * nx] for r in range(K + 1)]
+    rows = []
+    for j in range(1, K + 1):
+        deriv = sum(C[r, j] * zr[r] for r in range(K + 1))
+        rows.append(deriv / h - bvp.rhs(zr[j] * xs, p, th) / xs)
+    rows.append(sum(D[r] * zr[r] for r in range(K + 1)) - zn)
+    return ca.Function("interval", [z, zn, h, xs, p, th], [ca.vertcat(*rows)])
+
+
+def interval_jacobian_function(interval: ca.Function, n_p: int) -> ca.Function:
+    """(z, z_next, p_scaled, h, x_scale, p_scale, theta) -> (d r / d(z, z_next, p_scaled), r) of the
+    one-interval function r (a sparse block of the constraint Jacobian, by SX AD)."""
+    z, zn, hh, xss, th = (interval.sx_in(i) for i in (0, 1, 2, 3, 5))
+    pw = ca.SX.sym("p_scaled", n_p)
+    pss = ca.SX.sym("p_scale", n_p)
+    r = interval(z, zn, hh, xss, pw * pss, th)
+    jz = ca.jacobian(r, ca.vertcat(z, zn, pw))
+    return ca.Function("interval_jac", [z, zn, pw, hh, xss, pss, th], [jz, r])
+
+
+def interval_theta_function(interval: ca.Function) -> ca.Function:
+    """(z, z_next, h, x_scale, p, theta) -> (d r / d theta)^T of the one-interval function r."""
+    z, zn, hh, xss, pp, th = (interval.sx_in(i) for i in range(6))
+    r = interval(z, zn, hh, xss, pp, th)
+    return ca.Function("interval_dtheta", [z, zn, hh, xss, pp, th], [ca.jacobian(r, th).T])
+
+
+class IntervalKernels:
+    """The one-interval functions of a problem, degree and scheme as :class:`~kinetic_bvp.bvp.compiled.Kernel`
+    objects of the problem's kernel group (compiled when they can be): ``interval``, ``jac``,
+    ``dtheta``.  Built once and shared by the collocations of every N."""
+
+    def __init__(self, bvp: BVP, degree: int, scheme: str):
+        group = bvp.kernels
+        self.interval = group.kernel(("interval", degree, scheme), lambda: interval_function(bvp, degree, scheme))
+        vm = self.interval.vm
+        self.jac = group.kernel(("interval_jac", degree, scheme), lambda: interval_jacobian_function(vm, bvp.n_p))
+        self.dtheta = group.kernel(("interval_dtheta", degree, scheme), lambda: interval_theta_function(vm))
+        self.group = group
+
+
+def interval_kernels(bvp: BVP, degree: int, scheme: str) -> IntervalKernels:
+    """The (cached) :class:`IntervalKernels` of ``bvp`` at this degree and scheme."""
+    key = ("interval_kernels", degree, scheme)
+    if key not in bvp._functions:
+        bvp._functions[key] = IntervalKernels(bvp, degree, scheme)
+    return bvp._functions[key]
+
+
 class Collocation:
     """Collocation NLP of a :class:`BVP` on N intervals, degree K (see module docstring).
 
@@ -81,6 +147,7 @@ class Collocation:
         self.block = nx * (K + 1)
         self.n_w = N * self.block + nx + npar
         self.n_par = bvp.n_theta + N + nx + npar
+        self.kernels = interval_kernels(bvp, degree, scheme)
         interval = self.interval_function()
         # "map": MX graph calling the one-interval SX function mapped over the N intervals, so
         # the symbolic build (and the derivatives CasADi builds for Newton and IPOPT) costs the
@@ -113,28 +180,8 @@ class Collocation:
         self._solvers = {}
 
     def interval_function(self):
-        """The K collocation equations and the continuity condition of one interval (SX).
-
-        Inputs: the scaled node values [x_i, X_i1..X_iK] (stacked), the scaled start of
-        the next interval, h_i, x_scale, p (physical), theta.  Output, stacked: for
-        j = 1..K, (sum_r C_rj z_r) / h - f(x_scale z_j) / x_scale, then sum_r D_r z_r - z_next.
-        The collocation rows are divided by h so that they measure the ODE residual itself:
-        a tolerance on them means the same on a mesh of 10 or of 10,000 intervals.
-        """
-        bvp, K, nx = self.bvp, self.K, self.bvp.n_x
-        z = ca.SX.sym("z", nx * (K + 1))
-        zn = ca.SX.sym("z_next", nx)
-        h = ca.SX.sym("h")
-        xs = ca.SX.sym("x_scale", nx)
-        p = ca.SX.sym("p", bvp.n_p)
-        th = ca.SX.sym("theta", bvp.n_theta)
-        zr = [z[r * nx:(r + 1) * nx] for r in range(K + 1)]
-        rows = []
-        for j in range(1, K + 1):
-            deriv = sum(self.C[r, j] * zr[r] for r in range(K + 1))
-            rows.append(deriv / h - bvp.rhs(zr[j] * xs, p, th) / xs)
-        rows.append(sum(self.D[r] * zr[r] for r in range(K + 1)) - zn)
-        return ca.Function("interval", [z, zn, h, xs, p, th], [ca.vertcat(*rows)])
+        """The one-interval SX function (:func:`interval_function`) of this problem, degree and scheme."""
+        return self.kernels.interval.vm
 
     # -- layout: MeshFunction <-> NLP vectors (the one home of this packing) -----------
     def start_values(self, fun: MeshFunction, mesh) -> np.ndarray:
@@ -209,8 +256,10 @@ class Collocation:
         return labels
 
     def solver(self, kind: str = "ipopt", options: dict | None = None):
-        """The (cached) IPOPT NLP solver, or a Newton rootfinder on the same square system."""
-        key = (kind, repr(sorted((options or {}).items())))
+        """The (cached) IPOPT NLP solver, or a Newton rootfinder on the same square system (on the
+        compiled kernels once they are there, :meth:`numeric`)."""
+        g_num, jac_num, _ = self.numeric() if kind == "newton" else (None, None, None)
+        key = (kind, repr(sorted((options or {}).items())), id(g_num))
         if key in self._solvers:
             return self._solvers[key]
         if kind == "ipopt":
@@ -225,9 +274,10 @@ class Collocation:
             # the assembled block-banded Jacobian and sparse LU: csparse, not the default qr, whose
             # symbolic analysis alone took 520 MB at 10,000 intervals (csparse: 360 MB in all)
             opts = {"abstol": 1e-10, "max_iter": 50, "error_on_fail": False,
-                    "jacobian_function": self.jac_g_fun(), "linear_solver": "csparse"}
+                    "jacobian_function": jac_num, "linear_solver": "csparse"}
             opts.update(options or {})
-            s = ca.rootfinder("colloc_newton", "newton", self.g_fun, opts)
+            s = ca.rootfinder("colloc_newton", "newton", g_num, opts)
+            self._solvers = {k: v for k, v in self._solvers.items() if k[0] != "newton" or k[2] == id(g_num)}
         else:
             raise ValueError(f"solver kind must be 'ipopt' or 'newton', not {kind!r}")
         self._solvers[key] = s
@@ -253,15 +303,48 @@ class Collocation:
         the one-interval function's derivative in theta mapped over the intervals, the boundary
         rows by AD of their own expressions."""
         if getattr(self, "_dg_dtheta", None) is None:
-            Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = self._args
-            interval = self.interval_function()
-            z, zn, hh, xss, pp, th = (interval.sx_in(i) for i in range(6))
-            r = interval(z, zn, hh, xss, pp, th)
-            jt = ca.Function("interval_dtheta", [z, zn, hh, xss, pp, th], [ca.jacobian(r, th).T])
-            mid = jt.map(self.N)(Zcols, nxt, h.T, xs, p_phys, theta)           # n_theta x N * block
-            D = ca.vertcat(ca.jacobian(ga, theta), mid.T, ca.jacobian(gb, theta))
-            self._dg_dtheta = ca.Function("dg_dtheta", [self.w_sym, self.P_sym], [D])
+            self._dg_dtheta = self._dtheta_with(self.kernels.dtheta.vm)
         return self._dg_dtheta
+
+    def _dtheta_with(self, jt: ca.Function) -> ca.Function:
+        Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = self._args
+        mid = jt.map(self.N)(Zcols, nxt, h.T, xs, p_phys, theta)           # n_theta x N * block
+        D = ca.vertcat(ca.jacobian(ga, theta), mid.T, ca.jacobian(gb, theta))
+        return ca.Function("dg_dtheta", [self.w_sym, self.P_sym], [D])
+
+    def _g_with(self, interval: ca.Function) -> ca.Function:
+        Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = self._args
+        G = interval.map(self.N)(Zcols, nxt, h.T, xs, p_phys, theta)
+        return ca.Function("g", [self.w_sym, self.P_sym], [ca.vertcat(ga, ca.vec(G), gb)])
+
+    # -- numeric evaluation: the same functions on the compiled kernels when they are there ----
+    def numeric(self):
+        """(g, jac_g, dg_dtheta) for numeric evaluation: the same functions as :attr:`g_fun`,
+        :meth:`jac_g_fun` and :meth:`theta_jacobian`, built on the compiled one-interval kernels
+        once they are loaded (:mod:`kinetic_bvp.bvp.compiled`), else those functions themselves.
+        No derivatives of these are taken: AD goes through the symbolic ones."""
+        kern = self.kernels
+        gen = kern.group.generation if self.formulation == "map" else 0
+        cached = getattr(self, "_numeric", None)
+        if cached is not None and cached[0] == gen:
+            return cached[1]
+        if self.formulation == "map" and kern.interval.function() is not kern.interval.vm:
+            fun = (self._g_with(kern.interval.function()), self._jac_with(kern.jac.function()),
+                   self._dtheta_with(kern.dtheta.function()))
+        else:
+            fun = (self.g_fun, self.jac_g_fun(), self.theta_jacobian())
+        self._numeric = (gen, fun)
+        return fun
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the numeric functions run compiled code (:meth:`numeric`)."""
+        return self.formulation == "map" and self.kernels.interval.compiled and self.kernels.jac.compiled
+
+    def account(self, seconds: float) -> None:
+        """Count time spent evaluating on CasADi's virtual machine (it decides when to compile)."""
+        if not self.compiled:
+            self.kernels.group.spent(seconds)
 
     def tangent(self, w, P, dP):
         """First-order change of the solution for a change dP of the NLP parameters.
@@ -289,20 +372,16 @@ class Collocation:
         intervals, and building it costs the same for any N (AD of the whole MX graph
         would sweep it once per colour of the pattern).
         """
-        if self._jac is not None:
-            return self._jac
+        if self._jac is None:
+            self._jac = self._jac_with(self.kernels.jac.vm)
+        return self._jac
+
+    def _jac_with(self, jint: ca.Function) -> ca.Function:
         Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = self._args
-        bvp, nx, N, blk, npar = self.bvp, self.bvp.n_x, self.N, self.block, self.bvp.n_p
-        interval = self.interval_function()
-        z, zn, hh, xss, th = (interval.sx_in(i) for i in (0, 1, 2, 3, 5))
-        pw = ca.SX.sym("p_scaled", npar)
-        pss = ca.SX.sym("p_scale", npar)
-        r = interval(z, zn, hh, xss, pw * pss, th)
-        jz = ca.jacobian(r, ca.vertcat(z, zn, pw))                  # blk x (blk + nx + n_p), sparse
-        jint = ca.Function("interval_jac", [z, zn, pw, hh, xss, pss, th], [jz, r])
+        nx, N, blk = self.bvp.n_x, self.N, self.block
         vals, rmid = jint.map(N)(Zcols, nxt, self.w_sym[N * blk + nx:], h.T, xs, ps, theta)
         # global (row, column) of every mapped nonzero: block i, then column-major inside it
-        rk, ck = (np.asarray(v) for v in jz.sparsity().get_triplet())
+        rk, ck = (np.asarray(v) for v in jint.sparsity_out(0).get_triplet())
         i = np.arange(N)[:, None]
         rows_i = (self.bvp.n_a + i * blk + rk[None, :]).ravel()
         cols_i = np.where(ck[None, :] < blk + nx, i * blk + ck[None, :],
@@ -311,10 +390,9 @@ class Collocation:
         sp_mid = ca.Sparsity.triplet(self.n_g, self.n_w, rows_i[order].tolist(), cols_i[order].tolist())
         assert sp_mid.nnz() == len(order)
         J_mid = ca.sparsity_cast(vals.nz[order.tolist()], sp_mid)
-        n_a = self.bvp.n_a
         # boundary rows: small, by AD of their own expressions
         Ja = ca.jacobian(ga, self.w_sym)
         Jb = ca.jacobian(gb, self.w_sym)
         J = J_mid + ca.vertcat(Ja, type(Ja)(N * blk, self.n_w), Jb)
-        self._jac = ca.Function("jac_g", [self.w_sym, self.P_sym], [J, ca.vertcat(ga, ca.vec(rmid), gb)])
-        return self._jac
+        return ca.Function("jac_g", [self.w_sym, self.P_sym], [J, ca.vertcat(ga, ca.vec(rmid), gb)])
+

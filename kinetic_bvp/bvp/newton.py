@@ -104,14 +104,17 @@ class Workspace:
 
     def algebraic_check(self, n: int, w, P):
         """(||J^-1||_inf estimate, max |J^-1 g|) at w (:func:`~kinetic_bvp.bvp.error.algebraic_check`)."""
-        return algebraic_check(self.jacobian(n)(w, P), self.collocation(n).g_fun(w, P))
+        g, jac, _ = self.collocation(n).numeric()
+        J, gv = jac(w, P)
+        return algebraic_check(J, gv)
 
     def rhs(self, X: np.ndarray, p, theta) -> np.ndarray:
         """f at the columns of X (nx x M)."""
         X = np.asarray(X, float)
         if X.shape[1] == 0:
             return X.copy()
-        return np.array(self.bvp.rhs(X, np.asarray(p, float), np.asarray(theta, float)))
+        k = self.bvp.rhs_kernel()
+        return np.array(k(X, np.asarray(p, float), np.asarray(theta, float)))
 
     # ------------------------------------------------------------------
     def solve_on_mesh(self, theta, mesh, start: MeshFunction, p0, method: str = "auto", max_iter: int | None = None,
@@ -176,7 +179,7 @@ class Workspace:
         if gmax <= max(10.0 * tol, roundoff_floor(col, P)):
             return True
         # the row-wise rounding floor, only where the plain test fails (it costs a Jacobian)
-        J = (self.jacobian(col.N) if self._cols.get(col.N) is col else col.jacobian_function())(w, P)
+        J = col.numeric()[1](w, P)[0]
         r, c = (np.asarray(v, dtype=np.int64) for v in J.sparsity().get_triplet())
         absJw = np.bincount(r, weights=np.abs(np.array(J.nonzeros(), float).ravel() * w[c]), minlength=col.n_g)
         floor = 10.0 * np.finfo(float).eps * absJw
@@ -190,6 +193,7 @@ class Workspace:
             if not line_search:
                 opts["line_search"] = False
             rf = col.solver("newton", opts)
+            t0 = time.perf_counter()
             try:
                 w = np.array(rf(w0, P)).ravel()
                 rst = rf.stats()
@@ -197,6 +201,7 @@ class Workspace:
                 w = np.full_like(w0, np.nan)
                 err = (str(e).strip().splitlines() or ["?"])[-1][:200]
                 rst = {"success": False, "return_status": f"error: {err}", "iter_count": 0}
+            col.account(time.perf_counter() - t0)
             status = rst.get("return_status", "?") or "stopped"
         else:
             wall = wall_budget(self.deadline, pol.time_limit_s)
@@ -221,7 +226,7 @@ class Workspace:
                 rst = {"success": False, "iter_count": 0,
                        "return_status": "failed: " + (str(e).strip().splitlines() or ["?"])[-1][:200]}
             status = rst.get("return_status", "?")
-        g = np.array(col.g_fun(w, P)).ravel()
+        g = np.array(col.numeric()[0](w, P)).ravel()
         finite = bool(np.all(np.isfinite(g)))
         tol = pol.newton_tol if m == "newton" else max(pol.newton_tol, pol.ipopt_tol)
         small = finite and self._small(col, w, P, g, tol)

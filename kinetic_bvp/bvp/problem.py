@@ -62,3 +62,28 @@ class BVP:
         self.rhs = ca.Function("rhs", [x, p, th], [fx], ["x", "p", "theta"], ["dxdt"])
         self.bca = ca.Function("bc_a", [x, p, th], [ga])
         self.bcb = ca.Function("bc_b", [x, p, th], [gb])
+
+    @property
+    def kernels(self):
+        """This problem's :class:`~kinetic_bvp.bvp.compiled.KernelGroup`: the numeric functions that
+        compile together (the one-interval functions of each degree and scheme, ``rhs``, the RK4 step)."""
+        if "_group" not in self._functions:
+            from .compiled import KernelGroup
+            self._functions["_group"] = KernelGroup(self.name)
+        return self._functions["_group"]
+
+    def rhs_kernel(self):
+        """f as a compiled kernel (numeric evaluation on nx x M arrays: defects, checks)."""
+        return self.kernels.kernel("rhs", lambda: self.rhs)
+
+    def rk4_kernel(self):
+        """One classical RK4 step (x, dt, p, theta) -> x(t + dt) as a compiled kernel."""
+        def build():
+            x0, dt = ca.SX.sym("x0", self.n_x), ca.SX.sym("dt")
+            p, th = ca.SX.sym("p", self.n_p), ca.SX.sym("theta", self.n_theta)
+            k1 = self.rhs(x0, p, th)
+            k2 = self.rhs(x0 + 0.5 * dt * k1, p, th)
+            k3 = self.rhs(x0 + 0.5 * dt * k2, p, th)
+            k4 = self.rhs(x0 + dt * k3, p, th)
+            return ca.Function("rk4_step", [x0, dt, p, th], [x0 + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        return self.kernels.kernel("rk4_step", build)

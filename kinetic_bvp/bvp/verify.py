@@ -5,11 +5,12 @@ mesh under-resolves, a wrong branch of a switch).  :func:`reintegration_mismatch
 itself from every interval's start across the interval by classical Runge-Kutta (order 4, with
 ``substeps`` steps: independent of the collocation scheme and of its degree) and compares the end
 with the next node value, relative to the state's scale.  All intervals in one call of a CasADi
-function (:func:`rk4_step_function`), mapped over the mesh.
+function (:class:`RK4Steps`: the compiled one-step kernel repeated and mapped over the mesh).
 """
 from __future__ import annotations
 
 import math
+import time
 
 import casadi as ca
 import numpy as np
@@ -18,22 +19,43 @@ from .mesh import MeshFunction
 from .problem import BVP
 
 
-def rk4_step_function(bvp: BVP, substeps: int) -> ca.Function:
-    """CasADi function (x0: n_x x N, h: 1 x N, p, theta) -> x after ``substeps`` classical RK4 steps
-    of length h/substeps on each interval."""
-    x0 = ca.SX.sym("x0", bvp.n_x)
-    h = ca.SX.sym("h")
-    p = ca.SX.sym("p", bvp.n_p)
-    th = ca.SX.sym("theta", bvp.n_theta)
-    dt = h / substeps
-    x = x0
-    for _ in range(substeps):
-        k1 = bvp.rhs(x, p, th)
-        k2 = bvp.rhs(x + 0.5 * dt * k1, p, th)
-        k3 = bvp.rhs(x + 0.5 * dt * k2, p, th)
-        k4 = bvp.rhs(x + dt * k3, p, th)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("rk4_interval", [x0, h, p, th], [x])
+class RK4Steps:
+    """(x0: n_x x N, h: 1 x N, p, theta) -> x after ``substeps`` classical RK4 steps of length
+    h/substeps on each interval: the problem's one-step kernel (compiled when it can be,
+    :meth:`~kinetic_bvp.bvp.problem.BVP.rk4_kernel`) applied ``substeps`` times and mapped over
+    the N intervals, one CasADi call for the whole mesh."""
+
+    def __init__(self, bvp: BVP, substeps: int):
+        if substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {substeps}")
+        self.bvp, self.substeps = bvp, int(substeps)
+        self.kernel = bvp.rk4_kernel()
+        self._maps: dict = {}
+
+    def __call__(self, x0, h, p, theta):
+        x0 = np.asarray(x0, float)
+        h = np.asarray(h, float).reshape(1, -1)
+        n = x0.shape[1]
+        f = self.kernel.function()
+        key = (n, id(f))
+        if key not in self._maps:
+            self._maps = {k: v for k, v in self._maps.items() if k[1] == id(f)}
+            xs, dts = ca.MX.sym("x0", f.size_in(0)), ca.MX.sym("dt")
+            ps, ths = ca.MX.sym("p", f.size_in(2)), ca.MX.sym("theta", f.size_in(3))
+            x1 = xs
+            for _ in range(self.substeps):
+                x1 = f(x1, dts, ps, ths)
+            self._maps[key] = ca.Function("rk4_steps", [xs, dts, ps, ths], [x1]).map(n)
+        t0 = time.perf_counter()
+        out = self._maps[key](x0, h / self.substeps, p, theta)
+        if not self.kernel.compiled:
+            self.bvp.kernels.spent(time.perf_counter() - t0)
+        return out
+
+
+def rk4_step_function(bvp: BVP, substeps: int) -> RK4Steps:
+    """The :class:`RK4Steps` of ``bvp`` with ``substeps`` steps per interval."""
+    return RK4Steps(bvp, substeps)
 
 
 def reintegration_mismatch(fun: MeshFunction, step: ca.Function, p, theta, scale_floor: float,

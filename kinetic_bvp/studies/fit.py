@@ -752,7 +752,12 @@ def reduced_gauss_newton(solver, spec: FitSpec, states: list, params: dict, echo
         try:
             C = np.linalg.inv(M)
             step = -C @ gc
-            ratio = max((abs(step[j]) / math.sqrt(C[j, j]) for j, k in enumerate(cols) if k < len(names)),
+            var = np.diag(C)
+            if not (np.all(np.isfinite(var)) and np.all(var > 0)):
+                # M singular to rounding (parameters not identifiable from these data): its computed
+                # inverse has no meaning (a negative "variance" here); the damped step goes on
+                raise np.linalg.LinAlgError("singular normal matrix")
+            ratio = max((abs(step[j]) / math.sqrt(var[j]) for j, k in enumerate(cols) if k < len(names)),
                         default=0.0)
         except np.linalg.LinAlgError:
             ratio = math.inf

@@ -258,6 +258,14 @@ class FakeCol:
         floor 10 eps max_j sum_r |C_rj| / min h is tested here."""
         return lambda w, P: __import__("casadi").DM(self.n_g, len(w))
 
+    def numeric(self):
+        """(g, (w, P) -> (dg/dw, g), dg/dtheta) as Collocation.numeric gives them."""
+        jac = self.jacobian_function()
+        return self.g_fun, lambda w, P: (jac(w, P), self.g_fun(w, P)), None
+
+    def account(self, seconds):
+        """Collocation.account: VM time counted towards compiling (nothing to compile here)."""
+
 
 LB, UB = np.zeros(3), np.ones(3)
 INSIDE = np.array([0.2, 0.5, 0.9])
