@@ -288,7 +288,8 @@ class KernelGroup:
             self._start(list(self.kernels.values()))
 
     def _start(self, kernels) -> None:
-        todo = [k for k in kernels if not k.compiled and not k._pending]
+        # another process may have compiled them since they were made: load those
+        todo = [k for k in kernels if not k.compiled and not k._pending and not k._load()]
         if not todo or compiler() is None:
             return
         jobs = [k._write_source() for k in todo]
