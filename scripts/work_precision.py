@@ -1,6 +1,7 @@
 """Work-precision study of the incline solver, against scipy's solve_bvp (issue 4).
 
-    python scripts/work_precision.py -o output/work_precision [--quick] [--repeats 3]
+    python scripts/work_precision.py -o output/work_precision [--smoke] [--repeats 3]
+    python scripts/work_precision.py --quick -o output/wp_quick     # issue 16's target rows, < 3 min
 
 Sections (each writes a CSV in the output folder, prints a markdown table, and
 ``report.md`` collects them; ``work_precision.png`` is the error-against-time plot):
@@ -467,13 +468,22 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", default="output/work_precision")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--quick", action="store_true", help="a small grid (for a smoke run)")
+    ap.add_argument("--quick", action="store_true",
+                    help="only the target rows of issue 16, each against its baseline in the same run "
+                         "(scripts/speed_targets.py; under 3 minutes)")
+    ap.add_argument("--smoke", action="store_true", help="every section on a small grid (a smoke run)")
     ap.add_argument("--sections", default="study,baseline,defaults,scaling,fig1",
                     help="comma-separated; the references are always computed")
     ap.add_argument("--report-only", action="store_true", help="rebuild report.md and the plot from the CSVs")
     args = ap.parse_args(argv)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    if args.quick:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import speed_targets
+        speed_targets.main(["-o", str(out), "--repeats", str(args.repeats)])
+        return
+    args.quick = args.smoke          # the small grid below
     sections = args.sections.split(",")
     if args.report_only:
         report(out)

@@ -99,10 +99,18 @@ def notice(text: str) -> None:
         print(f"kinetic_bvp: {text}", file=sys.stderr)
 
 
-def generated_source(f: ca.Function) -> str:
-    """The C source of ``f`` (CasADi's code generator, no header, one exported function)."""
+def generated_source(f: ca.Function, forward: bool = False) -> str:
+    """The C source of ``f`` (CasADi's code generator, no header); with ``forward`` also its
+    first-order forward derivative ``fwd1_<name>`` and that one's reverse derivative
+    ``adj1_fwd1_<name>``, which CasADi's external loader finds by those names, so that a ``jtimes``
+    through the compiled function (the continuation predictor) and the gradient of one (the fold
+    test function) run compiled too."""
     cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
     cg.add(f)
+    if forward:
+        fwd = f.forward(1)
+        cg.add(fwd)
+        cg.add(fwd.reverse(1))          # adj1_fwd1_<name>: reverse over forward (a fold's test function)
     return cg.dump()
 
 
@@ -153,8 +161,9 @@ class Kernel:
     ``function()`` knows when to rebuild.
     """
 
-    def __init__(self, f: ca.Function, group: "KernelGroup | None" = None):
+    def __init__(self, f: ca.Function, group: "KernelGroup | None" = None, forward: bool = False):
         self.vm = f
+        self.forward = bool(forward)
         self.name = f.name()
         self.group = group
         self._fn = f
@@ -176,7 +185,7 @@ class Kernel:
     @property
     def source(self) -> str:
         if self._source is None:
-            self._source = generated_source(self.vm)
+            self._source = generated_source(self.vm, self.forward)
         return self._source
 
     @property
@@ -268,10 +277,11 @@ class KernelGroup:
         self.vm_time_s = 0.0
         self._started = False
 
-    def kernel(self, key, build) -> Kernel:
-        """The kernel under ``key`` (``build()`` -> ca.Function makes it the first time)."""
+    def kernel(self, key, build, forward: bool = False) -> Kernel:
+        """The kernel under ``key`` (``build()`` -> ca.Function makes it the first time; ``forward``:
+        compile its forward derivative with it, :func:`generated_source`)."""
         if key not in self.kernels:
-            self.kernels[key] = Kernel(build(), self)
+            self.kernels[key] = Kernel(build(), self, forward)
             if self._started:
                 self._start([self.kernels[key]])
         return self.kernels[key]
