@@ -123,20 +123,17 @@ class _System:
         return self.col.decode(w, self.mesh, self.xs, self.ps)
 
     def sigma_gradient(self):
-        """(w, P, v, psi) -> (d/dw, d/dtheta_k) of psi^T (dg/dw) v (MX, by AD; built once per
-        collocation and k, shared by every fold located or followed on it, and again once the
-        kernels are compiled: the one-interval kernel carries its forward and reverse-over-forward
-        derivatives, :func:`~kinetic_bvp.bvp.compiled.generated_source`)."""
+        """(w, P, v, psi) -> (d/dw, d/dtheta_k) of psi^T (dg/dw) v (MX, by AD of the symbolic g; built
+        once per collocation and k, shared by every fold located or followed on it)."""
         funs = _SIGMA.setdefault(self.col, {})
-        g = self.col.numeric()[0]             # on the compiled kernels when they are there
-        if funs.get(self.k, (None,))[0] is not g:
+        if self.k not in funs:
             col = self.col
             w, P = ca.MX.sym("w", col.n_w), ca.MX.sym("P", col.n_par)
             v, psi = ca.MX.sym("v", col.n_w), ca.MX.sym("psi", col.n_w)
-            e = ca.dot(psi, ca.jtimes(g(w, P), w, v))
-            funs[self.k] = (g, ca.Function("fold_sigma_gradient", [w, P, v, psi],
-                                           [ca.gradient(e, w), ca.gradient(e, P)[self.k]]))
-        return funs[self.k][1]
+            e = ca.dot(psi, ca.jtimes(col.g_fun(w, P), w, v))
+            funs[self.k] = ca.Function("fold_sigma_gradient", [w, P, v, psi],
+                                       [ca.gradient(e, w), ca.gradient(e, P)[self.k]])
+        return funs[self.k]
 
 
 def _bordered(J, col_right, row_bottom, corner: float):

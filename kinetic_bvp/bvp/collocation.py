@@ -110,8 +110,7 @@ class IntervalKernels:
 
     def __init__(self, bvp: BVP, degree: int, scheme: str):
         group = bvp.kernels
-        self.interval = group.kernel(("interval", degree, scheme), lambda: interval_function(bvp, degree, scheme),
-                                     forward=True)
+        self.interval = group.kernel(("interval", degree, scheme), lambda: interval_function(bvp, degree, scheme))
         vm = self.interval.vm
         self.jac = group.kernel(("interval_jac", degree, scheme), lambda: interval_jacobian_function(vm, bvp.n_p))
         self.dtheta = group.kernel(("interval_dtheta", degree, scheme), lambda: interval_theta_function(vm))
@@ -354,14 +353,15 @@ class Collocation:
         continuation (dg/dP dP by one forward-mode directional derivative, the solve by
         :meth:`implicit_solve_expr`).  NaN where the Jacobian cannot be factorised.
         """
-        g, jac, _ = self.numeric()
-        if getattr(self, "_tangent", (None,))[0] is not g:
-            # on the numeric functions: compiled, the forward derivative of the one-interval kernel
-            # is compiled with it; the same operations as on the VM, so the same numbers
+        _, jac, _ = self.numeric()
+        if getattr(self, "_tangent", (None,))[0] is not jac:
+            # dg/dP dP by forward AD of the symbolic g (the kernels carry no derivatives), the
+            # Jacobian from the numeric (compiled) one: the same operations as on the VM alone, so
+            # the same bits (a predictor that differed at 1e-11 changed a pinned-base path)
             wm, Pm, dPm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par), ca.MX.sym("dP", self.n_par)
-            rhs = ca.jtimes(g(wm, Pm), Pm, dPm)
+            rhs = ca.jtimes(self.g_fun(wm, Pm), Pm, dPm)
             step = -ca.solve(jac(wm, Pm)[0], rhs, "csparse")
-            self._tangent = (g, ca.Function("tangent", [wm, Pm, dPm], [step]))
+            self._tangent = (jac, ca.Function("tangent", [wm, Pm, dPm], [step]))
         try:
             return np.array(self._tangent[1](w, P, dP)).ravel()
         except RuntimeError:       # NaN in the Jacobian (csparse asserts on it)

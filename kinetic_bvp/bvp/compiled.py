@@ -99,18 +99,13 @@ def notice(text: str) -> None:
         print(f"kinetic_bvp: {text}", file=sys.stderr)
 
 
-def generated_source(f: ca.Function, forward: bool = False) -> str:
-    """The C source of ``f`` (CasADi's code generator, no header); with ``forward`` also its
-    first-order forward derivative ``fwd1_<name>`` and that one's reverse derivative
-    ``adj1_fwd1_<name>``, which CasADi's external loader finds by those names, so that a ``jtimes``
-    through the compiled function (the continuation predictor) and the gradient of one (the fold
-    test function) run compiled too."""
+def generated_source(f: ca.Function) -> str:
+    """The C source of ``f`` (CasADi's code generator, no header, one exported function).  No
+    derivatives: with the forward and reverse-over-forward derivatives of the incline's stacked
+    one-interval function the source grew from 86 kB to 1 MB and its compile from 0.85 to 10.5 s, for
+    no gain in the stress run (723 s without, 726 s with)."""
     cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
     cg.add(f)
-    if forward:
-        fwd = f.forward(1)
-        cg.add(fwd)
-        cg.add(fwd.reverse(1))          # adj1_fwd1_<name>: reverse over forward (a fold's test function)
     return cg.dump()
 
 
@@ -135,13 +130,27 @@ def agrees(vm: ca.Function, ext: ca.Function) -> bool:
     return True
 
 
+#: the background job: at low priority (the solves it speeds up come first), one job at a time per
+#: cache folder (a lock; on 2 cores, parallel test or sweep workers each compiling made everything
+#: slower), and what another job has built meanwhile is not built again
 _JOB = r"""
 import json, os, subprocess, sys
-for c, so, cmd in json.load(open(sys.argv[1])):
+try:
+    os.nice(10)
+except (AttributeError, OSError):
+    pass
+spec = sys.argv[1]
+lock = open(os.path.join(os.path.dirname(spec), ".compile.lock"), "a")
+try:
+    import fcntl
+    fcntl.flock(lock, fcntl.LOCK_EX)
+except (ImportError, OSError):
+    pass
+for c, so, cmd in json.load(open(spec)):
     tmp = so + ".tmp%d" % os.getpid()
     try:
-        if subprocess.run(cmd + [c, "-o", tmp, "-lm"], stdout=subprocess.DEVNULL,
-                          stderr=subprocess.DEVNULL).returncode == 0:
+        if not os.path.exists(so) and subprocess.run(cmd + [c, "-o", tmp, "-lm"], stdout=subprocess.DEVNULL,
+                                                     stderr=subprocess.DEVNULL).returncode == 0:
             os.replace(tmp, so)
     finally:
         for p in (tmp, c):
@@ -149,7 +158,7 @@ for c, so, cmd in json.load(open(sys.argv[1])):
                 os.remove(p)
             except OSError:
                 pass
-os.remove(sys.argv[1])
+os.remove(spec)
 """
 
 
@@ -161,9 +170,8 @@ class Kernel:
     ``function()`` knows when to rebuild.
     """
 
-    def __init__(self, f: ca.Function, group: "KernelGroup | None" = None, forward: bool = False):
+    def __init__(self, f: ca.Function, group: "KernelGroup | None" = None):
         self.vm = f
-        self.forward = bool(forward)
         self.name = f.name()
         self.group = group
         self._fn = f
@@ -185,7 +193,7 @@ class Kernel:
     @property
     def source(self) -> str:
         if self._source is None:
-            self._source = generated_source(self.vm, self.forward)
+            self._source = generated_source(self.vm)
         return self._source
 
     @property
@@ -277,11 +285,10 @@ class KernelGroup:
         self.vm_time_s = 0.0
         self._started = False
 
-    def kernel(self, key, build, forward: bool = False) -> Kernel:
-        """The kernel under ``key`` (``build()`` -> ca.Function makes it the first time; ``forward``:
-        compile its forward derivative with it, :func:`generated_source`)."""
+    def kernel(self, key, build) -> Kernel:
+        """The kernel under ``key`` (``build()`` -> ca.Function makes it the first time)."""
         if key not in self.kernels:
-            self.kernels[key] = Kernel(build(), self, forward)
+            self.kernels[key] = Kernel(build(), self)
             if self._started:
                 self._start([self.kernels[key]])
         return self.kernels[key]
