@@ -177,3 +177,24 @@ def test_rk4_steps_are_classical_rk4(cache, monkeypatch, mode):
             exact[:, i] = [c * x0[0, i] + s / 2 * x0[1, i], -2 * s * x0[0, i] + c * x0[1, i]]
         errs.append(np.abs(out - exact).max())
     assert 13 < errs[0] / errs[1] < 19, errs
+
+
+@needs_cc
+def test_the_incline_kernels_compile_to_the_vm_bits(cache, monkeypatch):
+    """The incline's own one-interval Jacobian (smoothed model, 6 states, degree 3) and right-hand
+    side, compiled, against the VM at random inputs: equal to the last bit (gcc -O1 without
+    -ffast-math evaluates the same operations in the same order)."""
+    from kinetic_bvp.physics.model import ModelOptions
+    from kinetic_bvp.scenes.incline import problem as inc
+    from kinetic_bvp.bvp.collocation import interval_kernels
+    monkeypatch.setenv(cp.ENV_MODE, "sync")
+    bvp = inc.make_bvp(ModelOptions(branch_width=0.01, chain_width=0.02), True)
+    kern = interval_kernels(bvp, 3, "legendre")
+    rhs = bvp.rhs_kernel()
+    rng = np.random.default_rng(7)
+    for k in (kern.jac, kern.interval, rhs):
+        assert k.compiled, k.name
+        for _ in range(3):
+            args = [rng.uniform(0.2, 2.0, k.vm.size_in(i)) for i in range(k.vm.n_in())]
+            for a, b in zip(k.function().call(args), k.vm.call(args)):
+                assert np.array_equal(np.array(a.nonzeros()), np.array(b.nonzeros()), equal_nan=True), k.name
