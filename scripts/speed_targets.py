@@ -52,6 +52,7 @@ TOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
 
 
 def best_of(fn, repeats):
+    """(min wall time over ``repeats`` runs after one untimed run, the last result)."""
     out = fn()
     best = math.inf
     for _ in range(repeats):

@@ -50,6 +50,9 @@ from kinetic_bvp.bvp.mesh import MeshFunction
 from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics
 from kinetic_bvp.scenes.incline.solution import Solution
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from speed_targets import best_of as timed  # noqa: E402  (min over repeats after a warm-up run)
+
 ROOT = Path(__file__).resolve().parent.parent
 CASES = {22.0: (3.0, 10.0, 24.0), 25.0: (3.0, 10.0, 24.0), 28.0: (6.0, 10.0, 24.0)}
 COLD_SIZES = (25, 100, 400)  # mesh sizes of the cold runs in the study
@@ -59,17 +62,6 @@ MATERIAL = dict(restitution=0.60, chain_constant=0.50, bumpiness=math.pi / 3)
 
 def theta_of(incl, hold):
     return inc.theta_vector(incl, hold, **MATERIAL)
-
-
-def timed(fn, repeats):
-    """(min wall time over repeats after one warm-up run, result of the last run)."""
-    out = fn()
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 # ---------------------------------------------------------------------------
@@ -479,7 +471,6 @@ def main(argv=None):
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     if args.quick:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
         import speed_targets
         speed_targets.main(["-o", str(out), "--repeats", str(args.repeats)])
         return

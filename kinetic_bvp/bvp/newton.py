@@ -85,7 +85,6 @@ class Workspace:
         self.policy = policy or SolvePolicy()
         self.deadline: float | None = None
         self._cols: dict[int, Collocation] = {}
-        self._jac: dict[int, ca.Function] = {}
         self.build_time_s = 0.0
 
     def collocation(self, n: int) -> Collocation:
@@ -95,12 +94,6 @@ class Workspace:
             self._cols[n] = Collocation(self.bvp, n, self.degree, self.scheme)
             self.build_time_s += time.perf_counter() - t0
         return self._cols[n]
-
-    def jacobian(self, n: int) -> ca.Function:
-        """(w, P) -> sparse dg/dw on n intervals (cached)."""
-        if n not in self._jac:
-            self._jac[n] = self.collocation(n).jacobian_function()
-        return self._jac[n]
 
     def algebraic_check(self, n: int, w, P):
         """(||J^-1||_inf estimate, max |J^-1 g|) at w (:func:`~kinetic_bvp.bvp.error.algebraic_check`)."""

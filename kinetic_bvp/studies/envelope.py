@@ -450,6 +450,16 @@ def result_row(case: dict, sol, diag: Diagnosis, start: str, wall: float) -> dic
     return row
 
 
+
+def _error_row(case: dict, options_kw: dict, err: Exception, wall: float) -> dict:
+    """The row of a case whose solve raised: ``solver_error``, with the exception and its traceback."""
+    row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
+    row.update(case_expectation(case, mdl.ModelOptions(**options_kw)))
+    row.update(outcome=Status.SOLVER_ERROR, label=Status.SOLVER_ERROR, converged=False, wall_time_s=wall,
+               start="", reason=f"numerical: {type(err).__name__}: {err}", message=traceback.format_exc(limit=3))
+    return row
+
+
 class _Worker:
     """The state of one worker process (built by :class:`~kinetic_bvp.execution.pool.WorkerPool` in
     the worker): one solver, and the converged cases it solved, to warm-start the next case from
@@ -490,11 +500,7 @@ class _Worker:
                     self.done.pop(0)
             row = result_row(case, sol, diag, start, time.perf_counter() - t0)
         except Exception as err:  # noqa: BLE001
-            row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
-            row.update(case_expectation(case, mdl.ModelOptions(**self.options_kw)))
-            row.update(outcome=Status.SOLVER_ERROR, label=Status.SOLVER_ERROR, converged=False,
-                       wall_time_s=time.perf_counter() - t0, start="",
-                       reason=f"numerical: {type(err).__name__}: {err}", message=traceback.format_exc(limit=3))
+            row = _error_row(case, self.options_kw, err, time.perf_counter() - t0)
         row.update(elapsed_s=time.perf_counter() - t0, worker=os.getpid())
         return row
 
@@ -595,11 +601,7 @@ class _PathWorker:
                                        else r.end.value),
                            fold_kind=r.end.kind, fold_change_on_halving=r.end.change_on_halving)
         except Exception as err:  # noqa: BLE001
-            row = {k: case.get(k) for k in ("id",) + CASE_KEYS}
-            row.update(case_expectation(case, mdl.ModelOptions(**self.options_kw)))
-            row.update(outcome=Status.SOLVER_ERROR, label=Status.SOLVER_ERROR, converged=False,
-                       wall_time_s=time.perf_counter() - t0, start="",
-                       reason=f"numerical: {type(err).__name__}: {err}", message=traceback.format_exc(limit=3))
+            row = _error_row(case, self.options_kw, err, time.perf_counter() - t0)
         row.update(elapsed_s=time.perf_counter() - t0, worker=os.getpid())
         return row
 
