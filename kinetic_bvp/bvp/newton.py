@@ -27,7 +27,6 @@ import math
 import time
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from .collocation import Collocation
