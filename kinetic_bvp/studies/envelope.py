@@ -551,11 +551,12 @@ class _PathWorker:
                 self._keep(a, "anchor")
             v = case_vector(case)
             deadline = t0 + float(self.numerics_kw.get("time_limit_s", 60.0))
+            sv._deadline = deadline          # kept inside the legs' walks too (reset in the finally below)
             tried = []
             for k in self._starts(v):
                 start_sol, start = self.done[k][2], f"path from {self.done[k][1]}"
                 r = paths.reach(sv, start_sol, th, deadline=deadline)
-                if r.solution is not None or r.beyond_fold or r.reason == "time limit":
+                if r.solution is not None or r.beyond_fold or r.timed_out:
                     break
                 tried.append(f"from {self.done[k][1]}: {r.reason}")
             if (r.beyond_fold and r.end.kind == "edge" and not getattr(start_sol, "converged", False)
@@ -585,7 +586,7 @@ class _PathWorker:
                                        f"({paths.case_text(th)}) lies beyond it. Path: {legs}",
                                        time.perf_counter() - t0)
             else:
-                how = Status.TIME_LIMIT if r.reason == "time limit" else Status.CONTINUATION_FAILED
+                how = Status.TIME_LIMIT if r.timed_out else Status.CONTINUATION_FAILED
                 sol = Solution.failure(th, sv, how, "every path failed without a located end: "
                                        + "; ".join(tried) + f". Last path: {legs}", time.perf_counter() - t0)
             diag = classify(sol, None)
@@ -602,6 +603,9 @@ class _PathWorker:
                            fold_kind=r.end.kind, fold_change_on_halving=r.end.change_on_halving)
         except Exception as err:  # noqa: BLE001
             row = _error_row(case, self.options_kw, err, time.perf_counter() - t0)
+        finally:
+            if self.solver is not None:
+                self.solver._deadline = None
         row.update(elapsed_s=time.perf_counter() - t0, worker=os.getpid())
         return row
 

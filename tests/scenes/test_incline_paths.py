@@ -62,6 +62,22 @@ def test_a_path_past_the_fold_ends_at_the_located_junction(dense_28):
     assert r.near_end.theta[P.inclination_rad] < end.value
 
 
+def test_the_solver_deadline_stops_a_path_inside_its_leg(dense_28, monkeypatch):
+    # the case's soft limit holds inside the legs' walks (continue_exact passes solver._deadline to
+    # follow): a deadline already past stops the one leg at its start, says so, and no end is located
+    import time
+    b = dense_28
+    located = []
+    monkeypatch.setattr(paths, "locate_end", lambda *a, **k: located.append(a) or None)
+    b.solver._deadline = time.perf_counter()
+    try:
+        r = paths.reach(b.solver, b, theta_vector(29.0, 10.0, *MAT))
+    finally:
+        b.solver._deadline = None
+    assert r.timed_out and r.solution is None and not r.beyond_fold and not located
+    assert [leg[3] for leg in r.legs] == ["time limit"] and "time limit stopped the leg" in r.reason
+
+
 @pytest.fixture(scope="module")
 def nearest_u20():
     # numerics.select_by: every solution round the ends of the default's branch is looked for, and

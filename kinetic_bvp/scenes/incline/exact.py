@@ -561,7 +561,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
 
     walk = follow(path, (fun0, np.asarray(p0, float), {"labels": tuple(labels), "pin": pin0}), step,
                   StepControl(first=1.0, grow=1.6, easy_iterations=6, min_step=min_step, max_steps=max_steps),
-                  after_step=adapt)
+                  after_step=adapt, deadline=solver._deadline)
     if not walk.ok:
         return None, walk
     fun, p, st = walk.state

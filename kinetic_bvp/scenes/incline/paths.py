@@ -144,6 +144,7 @@ class Reached:
     reason: str = ""
     last: object = None                             # the last verified solution reached (the start, or the case)
     near_end: object = None                         # the last point of the walk before the end (unverified)
+    timed_out: bool = False                         # stopped by the deadline, not by the branch
 
     @property
     def beyond_fold(self) -> bool:
@@ -365,6 +366,9 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True) -> Leg:
         th = incline_path(here.theta, target)(walk.reached)
         fun, p, info = walk.state
         here = stacked_solution(solver, th, info["labels"], fun, p, info["pin"], dict(info))
+        if walk.status == "time limit":          # the solver's deadline (numerics.time_limit_s)
+            leg.reached, leg.status = here, walk.status
+            break
         end = locate_end(solver, walk.state, th, k, value, allow_edge=ms == MIN_STEPS[-1])
         if end is not None:
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
@@ -386,7 +390,8 @@ def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
     legs = plan(sol.theta, theta_to, safe_inclination(sol.theta, theta_to, solver.options))
     for i, (k, value) in enumerate(legs):
         if deadline is not None and time.perf_counter() > deadline:
-            out.reason = "time limit"
+            out.timed_out = True
+            out.reason = f"the time limit stopped the path before its leg in {mdl.PARAMETER_NAMES[k]}"
             return out
         final = i == len(legs) - 1
         leg = walk_leg(solver, sol, k, value, verify=final)       # the waypoints are not verified
@@ -396,6 +401,11 @@ def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
             out.reason = f"the branch ends at {leg.end.text()}"
             return out
         new = leg.solution
+        if new is None and leg.status == "time limit":
+            out.timed_out = True
+            out.reason = (f"the time limit stopped the leg in {mdl.PARAMETER_NAMES[k]} from {leg.start:.6g} "
+                          f"towards {value:.6g} at {leg.reached.theta[k]:.6g}")
+            return out
         if new is None:
             out.reason = (f"continuation in {mdl.PARAMETER_NAMES[k]} from {leg.start:.6g} towards {value:.6g} "
                           f"stopped at {leg.reached.theta[k]:.6g} ({leg.status}) and no fold or junction was "

@@ -518,7 +518,11 @@ class InclineSolver:
             return None
         if time.perf_counter() >= deadline:
             return None
-        r = paths.reach(self, anchor, theta, deadline=deadline)
+        self._deadline = deadline              # kept inside the legs' walks too
+        try:
+            r = paths.reach(self, anchor, theta, deadline=deadline)
+        finally:
+            self._deadline = None
         legs = "; ".join(f"{mdl.PARAMETER_NAMES[q]} {a:.5g} -> {b:.5g} ({st})" for q, a, b, st, _, _ in r.legs)
         if r.solution is not None:
             r.solution.message = (f"{r.solution.message} Reached from the anchor ({paths.case_text(a_theta)}) by "
@@ -532,6 +536,11 @@ class InclineSolver:
                                     f"Path: {legs}. Other branches (dilute flows, found only by shooting) are "
                                     f"not connected to it; the cold start's own search: {failed.message}",
                                     time.perf_counter() - t_start)
+        if r.timed_out:
+            return Solution.failure(theta, self, Status.TIME_LIMIT, self._time_limit_message(
+                f"the cold start failed ({failed.message}) and the path from the anchor "
+                f"({paths.case_text(a_theta)}) was cut short: {r.reason}. Path: {legs}"),
+                time.perf_counter() - t_start)
         failed.message += f" A path from the anchor failed too: {r.reason}."
         return None
 
