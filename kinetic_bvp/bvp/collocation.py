@@ -367,6 +367,21 @@ class Collocation:
         except RuntimeError:       # NaN in the Jacobian (csparse asserts on it)
             return np.full(self.n_w, np.nan)
 
+    def newton_correction(self, w, P):
+        """The Newton correction dw = -(dg/dw)^-1 g at (w, P) (csparse, on the numeric functions):
+        the error estimate of an iterate (Deuflhard's error-oriented test,
+        :meth:`~kinetic_bvp.bvp.newton.Workspace._small`).  NaN where the Jacobian cannot be
+        factorised."""
+        g, jac, _ = self.numeric()
+        if getattr(self, "_correction", (None,))[0] is not jac:
+            wm, Pm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par)
+            step = -ca.solve(jac(wm, Pm)[0], g(wm, Pm), "csparse")
+            self._correction = (jac, ca.Function("correction", [wm, Pm], [step]))
+        try:
+            return np.array(self._correction[1](w, P)).ravel()
+        except RuntimeError:       # NaN in the Jacobian (csparse asserts on it)
+            return np.full(self.n_w, np.nan)
+
     def jac_g_fun(self):
         """CasADi function (w, P) -> (dg/dw, g), assembled from per-interval Jacobians.
 

@@ -18,6 +18,11 @@ square collocation system on a mesh by the policy of :class:`SolvePolicy`:
    at w (a linear problem with 1/eps coefficients has residuals of order eps / eps there, far
    above a fixed absolute 1e-10).  Newton also stops without "success" when its steps fall
    below its own threshold with the residual at that floor; the residual test accepts those.
+   Last, error-oriented (Deuflhard, *Newton Methods for Nonlinear Problems*, 2004, sec. 2.1):
+   a residual above both floors but at most ``ERROR_ORIENTED_MAX_RESIDUAL`` is accepted when
+   the Newton correction from the iterate, the estimate of its error in the scaled variables,
+   is at most ``newton_tol`` (rows whose terms nearly cancel round above |J| |w| eps: the
+   incline's energy balance near nu = 0.60 stagnates at |g| ~ 1.5e-9 with corrections of 6e-12).
 """
 from __future__ import annotations
 
@@ -47,6 +52,11 @@ class SolvePolicy:
     scale_floor: float = 1.0
     method: str = "auto"                   # "auto", or "newton"/"ipopt" to force one for every solve
     time_limit_s: float | None = None      # IPOPT's max_wall_time when there is no deadline
+
+
+#: the largest residual the error-oriented acceptance of :meth:`Workspace._small` takes: the
+#: incline's verification limit on the NLP residual (Solution.finalize, 1e-8)
+ERROR_ORIENTED_MAX_RESIDUAL = 1e-8
 
 
 def roundoff_floor(col: Collocation, P) -> float:
@@ -175,7 +185,17 @@ class Workspace:
         r, c = (np.asarray(v, dtype=np.int64) for v in J.sparsity().get_triplet())
         absJw = np.bincount(r, weights=np.abs(np.array(J.nonzeros(), float).ravel() * w[c]), minlength=col.n_g)
         floor = 10.0 * np.finfo(float).eps * absJw
-        return bool(np.all(np.abs(g) <= np.maximum(10.0 * tol, floor)))
+        if bool(np.all(np.abs(g) <= np.maximum(10.0 * tol, floor))):
+            return True
+        # error-oriented (Deuflhard): where the rows' own rounding (terms that nearly cancel, as
+        # the dense branch's production and dissipation near nu = 0.60) keeps |g| above both
+        # floors, the iterate is accepted when the Newton correction it would take, its error
+        # estimate in the scaled variables, is below tol, and |g| is within the verification's
+        # limit (ERROR_ORIENTED_MAX_RESIDUAL)
+        if gmax > ERROR_ORIENTED_MAX_RESIDUAL:
+            return False
+        dw = col.newton_correction(w, P)
+        return bool(np.all(np.isfinite(dw)) and np.max(np.abs(dw)) <= tol)
 
     def _run(self, m, col, w0, P, lb, ub, max_iter: int | None = None, line_search: bool = True):
         """One Newton or IPOPT run: (w, g, ok, status, iterations). CasADi's messages are captured."""

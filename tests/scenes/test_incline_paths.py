@@ -150,3 +150,28 @@ def test_full_newton_steps_from_a_continuation_start_converge_where_the_damped_o
     assert full["success"] and full["iterations"] <= 6
     _, _, damped = ws.solve_on_mesh(th, sk.fun.mesh, sk.fun, sk.p, "newton", max_iter=10)
     assert not damped["success"]              # the damped iteration has not converged in 10
+
+
+def test_a_path_goes_through_the_point_where_a_segment_vanishes_at_its_familys_fold():
+    # stress-run case c0325: going up in inclination the chain segment inside the dense core
+    # (segments dense L = d / L_20 / L = d / collisional) shrinks to nothing at a fold of that family
+    # (27.352 deg, its width 5e-7 there); the family without it goes on from that point, to a smooth
+    # fold of its own 0.007 deg further, which ends the branch (before: continuation_failed)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(30.472, 2.6778, 0.6325, 0.5143, 1.2582))
+    assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is None, r.reason
+    assert "through 1 point(s) where a segment vanishes" in r.legs[-1][3]
+    passed = float(r.legs[-1][3].split("fold of its family: ")[1].rstrip(")"))
+    assert 27.35 < math.degrees(passed) < math.degrees(r.end.value) < 27.37
+    assert r.end.change_on_halving < 1e-8
+
+
+def test_a_dense_core_near_random_close_packing_is_followed():
+    # stress-run case c0049: chain constant 0.5 -> 0.24 at hold-up 63 makes the whole depth one
+    # dense segment with chains at nu = 0.5996; Newton's residual stagnates at 1.5e-9 there (the
+    # energy balance's production and dissipation nearly cancel), accepted on its correction of
+    # 6e-12 (tests/bvp/test_newton_acceptance.py); before: continuation_failed at c = 0.370
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(19.8667, 63.4808, 0.7096, 0.2409, 1.12351))
+    assert r.solution is not None and r.solution.converged, r.reason
+    assert float(np.max(r.solution.profiles["nu"])) > 0.599

@@ -118,11 +118,22 @@ class End:
     fun: object = None          # the solution there (the stacked problem of ``segments``)
     p: object = None
     pinned: bool = False
+    vanishing: int | None = None   # a fold: the segment whose width reaches 0 there, if one does
+
+    def __post_init__(self):
+        if self.kind == "fold" and self.p is not None and len(self.segments) > 1:
+            from .exact import THIN_LAYER
+            m = len(self.segments)
+            widths = np.diff(np.concatenate([[0.0], np.asarray(self.p, float)[1:m], [1.0]]))
+            j = int(np.argmin(widths))
+            self.vanishing = j if widths[j] < THIN_LAYER else None
 
     def text(self) -> str:
         kind = {"junction": "where the base's dense weight reaches 0 and no collisional base layer continues "
                             "it (a corner fold)",
-                "fold": "at a smooth fold",
+                "fold": "at a smooth fold" if self.vanishing is None else
+                        f"at a fold where segment {self.vanishing + 1} of {len(self.segments)} vanishes and the "
+                        "family without it does not go on",
                 "edge": "where a segment's interior reaches a switch (the segments read from the solution "
                         "change) and no neighbouring topology continues it"}[self.kind]
         if self.kind == "edge":
@@ -183,6 +194,11 @@ def _layer_tangent(solver, labels, fun, p, theta, k: int) -> tuple:
     return layer_family(solver, labels, fun, p, theta, k)[1], 0.0
 
 
+#: Newton iterations of a fold's location (the minimally augmented system): a fold where a segment
+#: vanishes (End.vanishing) took 18 in the stress run (case c0301), 12 stopped it at 3e-7
+FOLD_ITERATIONS = 25
+
+
 def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True) -> End | None:
     """The end of the branch through ``state`` = (fun, p, info) at ``th`` in the direction of
     theta[k] = ``value``, if one lies ahead, before ``value``: the junction where a pinned base's
@@ -205,7 +221,7 @@ def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True)
         if kind == "junction":
             return al.locate_where(ws, fun, p, th, k, m, 0.0)
         try:
-            return al.locate_fold(ws, fun, p, th, k, max_iter=12)
+            return al.locate_fold(ws, fun, p, th, k, max_iter=FOLD_ITERATIONS)
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             return None
 
@@ -292,6 +308,30 @@ def _resampled(ws, fun, mesh):
     return MeshFunction(np.asarray(mesh, float), col.tau, vals[:, :-1], vals[:, -1])
 
 
+def past_vanishing(solver, end: End, value: float):
+    """At a fold of a family where one of its segments shrinks to nothing (``end.vanishing``; the
+    family's other half would have a negative width), the family without that segment
+    (:func:`~kinetic_bvp.scenes.incline.exact.drop_segment`) solved at the fold from its profile:
+    an unverified stacked solution to walk on from towards theta[k] = ``value``, or None if that
+    family does not solve there (then the fold ends the branch).  The two families meet there with
+    a vertical tangent (stress-run case c0301: H/d 39.78 on the family with the segment 1e-4 of the
+    leg before the point, 40.19 at it, 40.62 on the family without it 1e-4 after), so the family
+    without the segment usually goes on where the one with it turns back."""
+    from ...bvp.stacked import unstack
+    from .exact import drop_segment, restack, stacked_solution, stacked_topology
+    if end.pinned:
+        return None                 # a pinned base's own ends are junctions (locate_end)
+    m = len(end.segments)
+    _, whole, ends = unstack(end.fun, end.p, 6, 1)
+    labels, ifaces = drop_segment(end.segments, list(np.asarray(end.p, float)[1:m]), end.vanishing)
+    ws = solver.interfaces.workspace(labels, False)
+    start = restack(solver, whole, end.fun.mesh, labels, ifaces, False)
+    f2, p2, st = ws.solve_on_mesh(end.theta, end.fun.mesh, start, np.array([end.p[0]] + list(ifaces)), "auto")
+    if not st["success"] or stacked_topology(solver, f2, p2, end.theta, False)[0] != tuple(labels):
+        return None
+    return stacked_solution(solver, end.theta, labels, f2, p2, False, dict(st))
+
+
 def _accurate(solver, ws, locate, j, th, k: int, x_scale, max_passes: int = 4):
     """The located end ``j`` again on a mesh fitted to it (its defect equidistributed until below
     numerics.defect_tol; the walk's meshes are only refitted at path_defect_factor times that),
@@ -339,6 +379,7 @@ class Leg:
     end: End | None = None          # the located end of the branch on the leg
     near_end: object = None         # the walk's last point before the end (unverified)
     reached: object = None          # the last point reached (unverified), when it stopped unlocated
+    through: list = field(default_factory=list)   # folds passed where a segment vanished (past_vanishing)
     status: str = ""
     steps: int = 0
     seconds: float = 0.0
@@ -347,7 +388,7 @@ class Leg:
         return (self.k, self.start, self.value, self.status, self.steps, self.seconds)
 
 
-def walk_leg(solver, sol, k: int, value: float, verify: bool = True) -> Leg:
+def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int = 0) -> Leg:
     """Continue ``sol`` to theta[k] = value (:meth:`continue_exact`, a short walk first, see
     :data:`MIN_STEPS`); where it stops, locate the end ahead (:func:`locate_end`).  ``verify``:
     False leaves the leg's end unverified (a waypoint)."""
@@ -370,6 +411,17 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True) -> Leg:
             leg.reached, leg.status = here, walk.status
             break
         end = locate_end(solver, walk.state, th, k, value, allow_edge=ms == MIN_STEPS[-1])
+        if end is not None and end.kind == "fold" and end.vanishing is not None and _depth < 4:
+            past = past_vanishing(solver, end, value)
+            if past is not None:       # the segment vanishes at the fold and the family without it goes on
+                leg.through.append(end)
+                sub = walk_leg(solver, past, k, value, verify, _depth + 1)
+                leg.steps += sub.steps
+                leg.solution, leg.end, leg.near_end, leg.reached = sub.solution, sub.end, sub.near_end, sub.reached
+                leg.through += sub.through
+                leg.status = (f"{sub.status} (through {len(leg.through)} point(s) where a segment vanishes at a "
+                              f"fold of its family: {', '.join(f'{e.value:.8g}' for e in leg.through)})")
+                break
         if end is not None:
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
             break
