@@ -175,3 +175,17 @@ def test_a_dense_core_near_random_close_packing_is_followed():
     r = paths.reach(a.solver, a, theta_vector(19.8667, 63.4808, 0.7096, 0.2409, 1.12351))
     assert r.solution is not None and r.solution.converged, r.reason
     assert float(np.max(r.solution.profiles["nu"])) > 0.599
+
+
+def test_a_branch_whose_depth_diverges_ends_there():
+    # stress-run case c0060 (e 0.692, c 0.964, psi 0.577, hold-up 6.29): going up in inclination a
+    # collisional layer dilates without bound (H/d 11 at 19.4 deg, 108 at 23.3 deg); the walk
+    # approaches the inclination where H diverges, refitting H ~ (lambda* - lambda)^-a on the way,
+    # and the case (34.8 deg) lies beyond it (before: continuation_failed)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(34.793, 6.2926, 0.6923, 0.9639, 0.5774))
+    assert r.beyond_fold and r.end.kind == "divergence", r.reason
+    assert math.degrees(r.end.value) == pytest.approx(23.628, abs=2e-3)
+    assert 0.9 < r.end.exponent < 1.2 and r.end.H > 1000 and r.end.change_on_halving < 1e-6
+    assert "depth diverges" in r.reason
+    assert r.near_end.theta[P.inclination_rad] < r.end.value        # where the walk stopped: before it

@@ -266,6 +266,11 @@ class FakeCol:
     def account(self, seconds):
         """Collocation.account: VM time counted towards compiling (nothing to compile here)."""
 
+    def newton_correction(self, w, P):
+        """Collocation.newton_correction: dg/dw = 0 is singular, so there is none (NaN), and the
+        error-oriented acceptance (tests/bvp/test_newton_acceptance.py) never applies here."""
+        return np.full(len(w), np.nan)
+
 
 LB, UB = np.zeros(3), np.ones(3)
 INSIDE = np.array([0.2, 0.5, 0.9])

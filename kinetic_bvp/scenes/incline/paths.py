@@ -107,7 +107,7 @@ class End:
 
     k: int
     value: float
-    kind: str                  # "junction" (a pinned base's weight at 0), "fold" (smooth) or "edge"
+    kind: str                  # "junction" (a pinned base's weight at 0), "fold" (smooth), "edge" or "divergence"
     theta: np.ndarray
     H: float
     residual: float
@@ -119,6 +119,7 @@ class End:
     p: object = None
     pinned: bool = False
     vanishing: int | None = None   # a fold: the segment whose width reaches 0 there, if one does
+    exponent: float = math.nan     # a divergence: H ~ |lambda* - lambda|^-exponent
 
     def __post_init__(self):
         if self.kind == "fold" and self.p is not None and len(self.segments) > 1:
@@ -129,6 +130,11 @@ class End:
             self.vanishing = j if widths[j] < THIN_LAYER else None
 
     def text(self) -> str:
+        if self.kind == "divergence":
+            return (f"{parameter_text(self.k, self.value)} ({case_text(self.theta)}), where the depth diverges: H/d "
+                    f"reaches {self.H:.4g} on the way, growing as |lambda* - lambda|^-{self.exponent:.3g} (lambda* "
+                    f"extrapolated from the depth and its tangent, approached until it changed by "
+                    f"{self.change_on_halving:.1e}); the flow dilates without bound and no steady flow is left")
         kind = {"junction": "where the base's dense weight reaches 0 and no collisional base layer continues "
                             "it (a corner fold)",
                 "fold": "at a smooth fold" if self.vanishing is None else
@@ -302,6 +308,87 @@ def topology_edge(solver, state, th, k: int, value: float, bisections: int = 22)
     return End(k, float(lam), "edge", t, float(q[0]), float(g), its, labels, f.N, abs(bad - lam), f, q, pin)
 
 
+#: a walk that stops with the depth grown this many times over its leg's start is checked for a
+#: divergence of the depth (:func:`depth_divergence`)
+DIVERGENCE_GROWTH = 10.0
+
+
+def depth_divergence(solver, state, th, k: int, value: float, H_start: float, max_approaches: int = 12,
+                     rtol: float = 1e-6) -> End | None:
+    """Where a walk stopped because the depth H runs away (the stress run: H/d from 30 to 5900
+    within 1.1 deg of inclination, a collisional layer dilating without bound), the parameter
+    lambda* = theta[k] at which H diverges, if it lies ahead before ``value``.
+
+    H ~ C |lambda* - lambda|^-a near lambda*, so D = H / (dH/dlambda) = (lambda* - lambda)/a is
+    linear in lambda; D at two points (dH/dlambda from the tangent predictor,
+    :func:`~kinetic_bvp.bvp.continuation.tangent_predictor`) gives a and lambda*.  The first pair is
+    the point reached and a point walked back to (2 D behind); then the walk approaches lambda*,
+    each time to half way from where it is, and refits on its last two points, until lambda*
+    changes by less than ``rtol`` max(1, |lambda*|) (a fit made before H is in its power law is
+    corrected on the way: case c0193's first estimate was 0.03 deg short).  Returns an
+    :class:`End` of kind "divergence" (``change_on_halving``: lambda*'s last change; ``H``: the
+    largest depth reached), or None: H grew less than DIVERGENCE_GROWTH times over the leg, does not
+    grow ahead, a walk failed before the estimates converged, or lambda* lies behind, past
+    ``value``, or with a <= 0."""
+    from ...bvp.continuation import tangent_predictor
+    from .exact import stacked_solution
+    fun, p, info = state
+    labels, pin = tuple(info["labels"]), bool(info["pin"])
+    H1, lam1 = float(p[0]), float(th[k])
+    if not (np.isfinite(H1) and H1 >= DIVERGENCE_GROWTH * H_start):
+        return None
+    direction = float(np.sign(value - lam1))
+
+    def d_of(sol):
+        sk = sol.stats["stacked"]
+        lam = float(sol.theta[k])
+        dl = 1e-7 * max(1.0, abs(lam)) * direction
+        _, q2 = tangent_predictor(solver.interfaces.workspace(tuple(sk.labels), bool(sk.pinned)), sk.fun, sk.p,
+                                  sol.theta, _leg_theta(sol.theta, k, lam + dl))
+        dH = (float(q2[0]) - float(sk.p[0])) / dl
+        return float(sk.p[0]) / dH if np.isfinite(dH) and dH * direction > 0 else math.nan
+
+    def fit(pa, pb):
+        (la, Da), (lb, Db) = pa, pb
+        if not (np.isfinite(Da) and np.isfinite(Db)) or Da == Db:
+            return math.nan, math.nan
+        a = (lb - la) / (Da - Db)
+        return a, lb + a * Db
+
+    cur = stacked_solution(solver, th, labels, fun, p, pin, dict(info))
+    D1 = d_of(cur)
+    if not np.isfinite(D1):
+        return None
+    back, walk = solver.continue_exact(cur, _leg_theta(th, k, lam1 - 2.0 * D1), verify=False)
+    steps = walk.steps
+    if back is None:
+        return None
+    pts = [(float(back.theta[k]), d_of(back)), (lam1, D1)]
+    a, lam_star = fit(*pts)
+    change, H_max = math.inf, H1
+    for _ in range(max_approaches):
+        if not (np.isfinite(a) and a > 0 and (lam_star - pts[-1][0]) * direction > 0):
+            return None
+        lam = pts[-1][0] + 0.5 * (lam_star - pts[-1][0])
+        new, walk = solver.continue_exact(cur, _leg_theta(th, k, lam), verify=False)
+        steps += walk.steps
+        if new is None:
+            return None
+        cur, H_max = new, max(H_max, float(new.H))
+        pts.append((lam, d_of(new)))
+        a, new_star = fit(pts[-2], pts[-1])
+        change, lam_star = abs(new_star - lam_star), new_star
+        if change <= rtol * max(1.0, abs(lam_star)):
+            break
+    else:
+        return None
+    if not (np.isfinite(a) and a > 0 and (value - lam_star) * direction >= 0):
+        return None
+    sk = cur.stats["stacked"]
+    return End(k, float(lam_star), "divergence", _leg_theta(th, k, lam_star), H_max, math.nan, steps,
+               tuple(sk.labels), sk.fun.N, change, sk.fun, np.asarray(sk.p, float), bool(sk.pinned), exponent=float(a))
+
+
 def _resampled(ws, fun, mesh):
     col = ws.collocation(len(mesh) - 1)
     vals = col.start_values(fun, mesh)
@@ -422,6 +509,8 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
                 leg.status = (f"{sub.status} (through {len(leg.through)} point(s) where a segment vanishes at a "
                               f"fold of its family: {', '.join(f'{e.value:.8g}' for e in leg.through)})")
                 break
+        if end is None and ms == MIN_STEPS[-1]:
+            end = depth_divergence(solver, walk.state, th, k, value, float(sol.H))
         if end is not None:
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
             break
