@@ -592,7 +592,10 @@ class _PathWorker:
             diag = classify(sol, None)
             if sol.converged and diag.converged:
                 self._keep(sol, case.get("id"))
-            elif r.near_end is not None:        # a start next to the end, for the cases beyond it
+            elif r.near_end is not None and r.end.kind != "divergence":
+                # a start next to the end, for the cases beyond it; not next to a divergence, where
+                # the depth is thousands of d and every walk away from it is long (case c0377 used
+                # its 30 s on a path from c0084's)
                 self._keep(r.near_end, f"{case.get('id')} (before the end)")
             row = result_row(case, sol, diag, start, time.perf_counter() - t0)
             row["legs"] = legs
