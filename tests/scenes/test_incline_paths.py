@@ -189,3 +189,15 @@ def test_a_branch_whose_depth_diverges_ends_there():
     assert 0.9 < r.end.exponent < 1.2 and r.end.H > 1000 and r.end.change_on_halving < 1e-6
     assert "depth diverges" in r.reason
     assert r.near_end.theta[P.inclination_rad] < r.end.value        # where the walk stopped: before it
+
+
+def test_a_junction_whose_layer_family_needs_full_newton_steps_is_located():
+    # stress-run case c0304 (e 0.510, c 0.595, psi 0.732, hold-up 3.88): the pinned base's weight
+    # reaches 0 at 26.536 deg; the family with a collisional base layer of 0 there solves with full
+    # Newton steps (8) where the damped ones crept past their 20 iterations, so layer_family now
+    # tries those first: its layer runs back, a corner fold (before: continuation_failed)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(31.8497, 3.8751, 0.5104, 0.5954, 0.73165))
+    assert r.beyond_fold and r.end.kind == "junction", r.reason
+    assert math.degrees(r.end.value) == pytest.approx(26.536085, abs=1e-5)
+    assert r.end.change_on_halving < 1e-8

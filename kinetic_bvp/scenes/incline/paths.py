@@ -120,6 +120,7 @@ class End:
     pinned: bool = False
     vanishing: int | None = None   # a fold: the segment whose width reaches 0 there, if one does
     exponent: float = math.nan     # a divergence: H ~ |lambda* - lambda|^-exponent
+    layer: tuple | None = None     # a junction the branch passes: (the layer family's (fun, p), its slope)
 
     def __post_init__(self):
         if self.kind == "fold" and self.p is not None and len(self.segments) > 1:
@@ -187,7 +188,13 @@ def layer_family(solver, labels, fun, p, theta, k: int):
     ifaces = [0.0] + list(ends[1:-1])
     ws = solver.interfaces.workspace(new, False)
     start = restack(solver, whole, fun.mesh, new, ifaces, False)
-    f2, p2, st = ws.solve_on_mesh(theta, fun.mesh, start, np.array([p[0]] + ifaces), "newton")
+    # full Newton steps first (the layer of 0 sits on its bound, and damped steps creep there: stress-run
+    # case c0298 took 25 damped iterations against the default 20, and 8 full ones), then damped
+    for line_search, iters in ((False, 20), (True, 50)):
+        f2, p2, st = ws.solve_on_mesh(theta, fun.mesh, start, np.array([p[0]] + ifaces), "newton", max_iter=iters,
+                                      line_search=line_search)
+        if st["success"] or st["status"] == "left physical range":
+            break
     if not (st["success"] or st["status"] == "left physical range"):     # a layer of 0: on its bound
         return None, math.nan
     dlam = 1e-6 * max(1.0, abs(float(theta[k])))
@@ -236,9 +243,12 @@ def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True)
         j = locate("junction", fun, p, th)
         if j.converged and ahead(float(j.lam)):
             thj = _leg_theta(th, k, float(j.lam))
-            slope, _ = _layer_tangent(solver, labels, j.fun, j.p, thj, k)
-            if not (np.isfinite(slope) and slope * direction < 0):
-                return None              # the layer grows ahead: a change of topology, not an end
+            fam, slope = layer_family(solver, labels, j.fun, j.p, thj, k)
+            if not np.isfinite(slope):
+                return None
+            if slope * direction >= 0:   # the layer grows ahead: a change of topology, not an end
+                return End(k, float(j.lam), "junction", thj, float(j.p[0]), float(j.residual), int(j.iterations),
+                           labels, j.fun.N, math.nan, j.fun, np.asarray(j.p, float), pin, layer=(fam, slope))
             kind = "junction"
     if kind is None:
         j = locate("fold", fun, p, th)
@@ -395,6 +405,30 @@ def _resampled(ws, fun, mesh):
     return MeshFunction(np.asarray(mesh, float), col.tau, vals[:, :-1], vals[:, -1])
 
 
+def past_junction(solver, end: End, value: float, fraction: float = 1e-3):
+    """At a junction where the pinned base's weight reaches 0 and the family with a collisional
+    base layer grows ahead (``end.layer``: that family's solution there and d(layer)/dlambda), that
+    family solved a ``fraction`` of the rest of the leg beyond the junction, with the layer its
+    tangent gives: an unverified stacked solution to walk on from towards theta[k] = ``value``, or
+    None if it does not solve there.  (continue_exact's own switch, a layer of 1e-4 from the pinned
+    solution, fails where the layer grows slowly: stress-run case c0298.)"""
+    from .exact import stacked_solution
+    (f2, p2), slope = end.layer
+    k = end.k
+    lam = end.value + fraction * (value - end.value)
+    p3 = np.asarray(p2, float).copy()
+    p3[1] = slope * (lam - end.value)
+    if not p3[1] > 0:
+        return None
+    labels = (0,) + tuple(end.segments)
+    ws = solver.interfaces.workspace(labels, False)
+    th = _leg_theta(end.theta, k, lam)
+    f3, p3, st = ws.solve_on_mesh(th, f2.mesh, f2, p3, "newton", max_iter=20, line_search=False)
+    if not st["success"]:
+        return None
+    return stacked_solution(solver, th, labels, f3, p3, False, dict(st))
+
+
 def past_vanishing(solver, end: End, value: float):
     """At a fold of a family where one of its segments shrinks to nothing (``end.vanishing``; the
     family's other half would have a negative width), the family without that segment
@@ -498,6 +532,19 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             leg.reached, leg.status = here, walk.status
             break
         end = locate_end(solver, walk.state, th, k, value, allow_edge=ms == MIN_STEPS[-1])
+        if end is not None and end.layer is not None:       # not an end: the layer family goes on
+            past = past_junction(solver, end, value) if _depth < 4 else None
+            if past is None:
+                end = None
+            else:
+                leg.through.append(end)
+                sub = walk_leg(solver, past, k, value, verify, _depth + 1)
+                leg.steps += sub.steps
+                leg.solution, leg.end, leg.near_end, leg.reached = sub.solution, sub.end, sub.near_end, sub.reached
+                leg.through += sub.through
+                leg.status = (f"{sub.status} (through {len(leg.through)} point(s) where a segment appears or "
+                              f"vanishes: {', '.join(f'{e.value:.8g}' for e in leg.through)})")
+                break
         if end is not None and end.kind == "fold" and end.vanishing is not None and _depth < 4:
             past = past_vanishing(solver, end, value)
             if past is not None:       # the segment vanishes at the fold and the family without it goes on
