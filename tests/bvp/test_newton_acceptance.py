@@ -4,7 +4,7 @@ estimate, is below newton_tol (error-oriented, Deuflhard), and only then.
 
 The problem: y'' = -y, y(0) = 0, y(1) = sin 1, with the right-hand side written as
 -((B + y)^2 - B^2 - y^2) / (2B), which is -y exactly but rounds at eps B^2 / (2B) ~ 1e-9 for B near
-3e7, while its Jacobian (1, by AD) carries no trace of that: the |J| |w| floor does not see it."""
+2e7, while its Jacobian (1, by AD) carries no trace of that: the |J| |w| floor does not see it."""
 import math
 
 import numpy as np
@@ -54,7 +54,7 @@ def test_a_residual_at_its_rounding_floor_is_accepted_on_its_newton_correction(s
 
 def test_without_the_error_oriented_test_some_of_these_fail(setup, monkeypatch):
     # the premise of the test above: at least one B rounds above both residual floors (measured:
-    # B = 3.2e7, |g| = 1.6e-9 against 10 newton_tol = 1e-9), so it is the correction that accepts it
+    # B = 2.2e7, |g| = 1.6e-9 against 10 newton_tol = 1e-9), so it is the correction that accepts it
     monkeypatch.setattr(nw, "ERROR_ORIENTED_MAX_RESIDUAL", -1.0)
     out = solves(setup)
     failed = [r for ok, r, _ in out if not ok]
