@@ -78,6 +78,28 @@ def test_the_solver_deadline_stops_a_path_inside_its_leg(dense_28, monkeypatch):
     assert [leg[3] for leg in r.legs] == ["time limit"] and "time limit stopped the leg" in r.reason
 
 
+def test_a_deadline_that_passes_outside_a_walk_is_reported_as_the_time_limit(dense_28, monkeypatch):
+    # the deadline can pass while an end is located (or in depth_divergence's walks): the path then
+    # stops without a located end, and reach says it was the time limit, not the branch.  The walk
+    # itself runs without a deadline (solver._deadline None) and one walk only, so nothing but
+    # reach's own check can see the deadline, which passes inside the (slowed) location
+    import time
+    b = dense_28
+    deadline = time.perf_counter() + 4.0
+
+    def slow_locate(*a, **k):
+        while time.perf_counter() <= deadline:
+            time.sleep(0.01)
+        return None
+    monkeypatch.setattr(paths, "locate_end", slow_locate)
+    monkeypatch.setattr(paths, "depth_divergence", lambda *a, **k: None)
+    monkeypatch.setattr(paths, "MIN_STEPS", (1.0 / 4096,))
+    r = paths.reach(b.solver, b, theta_vector(29.0, 10.0, *MAT), deadline=deadline)
+    assert [leg[3] for leg in r.legs] == ["step too small"]          # the walk ended on its own
+    assert r.timed_out and r.solution is None and not r.beyond_fold, r.reason
+    assert "time limit" in r.reason
+
+
 @pytest.fixture(scope="module")
 def nearest_u20():
     # numerics.select_by: every solution round the ends of the default's branch is looked for, and

@@ -121,6 +121,7 @@ class End:
     vanishing: int | None = None   # a fold: the segment whose width reaches 0 there, if one does
     exponent: float = math.nan     # a divergence: H ~ |lambda* - lambda|^-exponent
     layer: tuple | None = None     # a junction the branch passes: (the layer family's (fun, p), its slope)
+    without: str = ""              # a vanishing fold not passed: why (default: the family without it fails)
 
     def __post_init__(self):
         if self.kind == "fold" and self.p is not None and len(self.segments) > 1:
@@ -139,8 +140,8 @@ class End:
         kind = {"junction": "where the base's dense weight reaches 0 and no collisional base layer continues "
                             "it (a corner fold)",
                 "fold": "at a smooth fold" if self.vanishing is None else
-                        f"at a fold where segment {self.vanishing + 1} of {len(self.segments)} vanishes and the "
-                        "family without it does not go on",
+                        f"at a fold where segment {self.vanishing + 1} of {len(self.segments)} vanishes and "
+                        + (self.without or "the family without it does not go on"),
                 "edge": "where a segment's interior reaches a switch (the segments read from the solution "
                         "change) and no neighbouring topology continues it"}[self.kind]
         if self.kind == "edge":
@@ -429,6 +430,10 @@ def past_junction(solver, end: End, value: float, fraction: float = 1e-3):
     return stacked_solution(solver, th, labels, f3, p3, False, dict(st))
 
 
+#: IPOPT's wall-time bound in :func:`past_vanishing` when the solve has no deadline of its own
+PAST_IPOPT_S = 10.0
+
+
 def past_vanishing(solver, end: End, value: float):
     """At a fold of a family where one of its segments shrinks to nothing (``end.vanishing``; the
     family's other half would have a negative width), the family without that segment
@@ -447,7 +452,14 @@ def past_vanishing(solver, end: End, value: float):
     labels, ifaces = drop_segment(end.segments, list(np.asarray(end.p, float)[1:m]), end.vanishing)
     ws = solver.interfaces.workspace(labels, False)
     start = restack(solver, whole, end.fun.mesh, labels, ifaces, False)
-    f2, p2, st = ws.solve_on_mesh(end.theta, end.fun.mesh, start, np.array([end.p[0]] + list(ifaces)), "auto")
+    # Newton, then IPOPT (case c0325 needs it), under the case's deadline, or PAST_IPOPT_S without
+    # one (the workspace's own deadline is whatever its last user left there)
+    keep = ws.deadline
+    ws.deadline = solver._deadline if solver._deadline is not None else time.perf_counter() + PAST_IPOPT_S
+    try:
+        f2, p2, st = ws.solve_on_mesh(end.theta, end.fun.mesh, start, np.array([end.p[0]] + list(ifaces)), "auto")
+    finally:
+        ws.deadline = keep
     if not st["success"] or stacked_topology(solver, f2, p2, end.theta, False)[0] != tuple(labels):
         return None
     return stacked_solution(solver, end.theta, labels, f2, p2, False, dict(st))
@@ -545,7 +557,10 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
                 leg.status = (f"{sub.status} (through {len(leg.through)} point(s) where a segment appears or "
                               f"vanishes: {', '.join(f'{e.value:.8g}' for e in leg.through)})")
                 break
-        if end is not None and end.kind == "fold" and end.vanishing is not None and _depth < 4:
+        if end is not None and end.kind == "fold" and end.vanishing is not None and (end.pinned or _depth >= 4):
+            end.without = ("the family without it was not tried (a pinned base)" if end.pinned else
+                           "the family without it was not tried (four such points passed on this leg already)")
+        elif end is not None and end.kind == "fold" and end.vanishing is not None:
             past = past_vanishing(solver, end, value)
             if past is not None:       # the segment vanishes at the fold and the family without it goes on
                 leg.through.append(end)
@@ -589,7 +604,11 @@ def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
             out.reason = f"the branch ends at {leg.end.text()}"
             return out
         new = leg.solution
-        if new is None and leg.status == "time limit":
+        # stopped by the deadline: in a walk (also one inside a passed point, whose status says so
+        # after "time limit"), or anywhere else once it has passed (an end's location, a walk of
+        # depth_divergence, the final leg's halvings skipped)
+        late = deadline is not None and time.perf_counter() > deadline
+        if new is None and (leg.status.startswith("time limit") or late):
             out.timed_out = True
             out.reason = (f"the time limit stopped the leg in {mdl.PARAMETER_NAMES[k]} from {leg.start:.6g} "
                           f"towards {value:.6g} at {leg.reached.theta[k]:.6g}")
@@ -600,7 +619,9 @@ def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
                           "located ahead of it")
             return out
         if final and not new.converged:
-            out.reason = f"the leg in {mdl.PARAMETER_NAMES[k]} ended unverified: {new.message}"
+            out.timed_out = late
+            out.reason = (f"the leg in {mdl.PARAMETER_NAMES[k]} ended unverified"
+                          + (" (the time limit had passed)" if late else "") + f": {new.message}")
             return out
         sol = new
         if final:
