@@ -413,17 +413,23 @@ def past_junction(solver, end: End, value: float, fraction: float = 1e-3):
     tangent gives: an unverified stacked solution to walk on from towards theta[k] = ``value``, or
     None if it does not solve there.  (continue_exact's own switch, a layer of 1e-4 from the pinned
     solution, fails where the layer grows slowly: stress-run case c0298.)"""
+    return layer_start(solver, end, end.layer, end.value + fraction * (value - end.value))
+
+
+def layer_start(solver, end: End, family, lam: float):
+    """At the junction ``end``, the family with a collisional base layer solved at theta[k] = ``lam``
+    (Newton from ``family`` = (its solution (fun, p) at the junction, d(layer)/dlambda) with the
+    layer its tangent gives there): an unverified stacked solution, or None if that layer is not
+    positive or Newton fails (:func:`past_junction` ahead, :func:`other_side` behind)."""
     from .exact import stacked_solution
-    (f2, p2), slope = end.layer
-    k = end.k
-    lam = end.value + fraction * (value - end.value)
+    (f2, p2), slope = family
     p3 = np.asarray(p2, float).copy()
     p3[1] = slope * (lam - end.value)
     if not p3[1] > 0:
         return None
     labels = (0,) + tuple(end.segments)
     ws = solver.interfaces.workspace(labels, False)
-    th = _leg_theta(end.theta, k, lam)
+    th = _leg_theta(end.theta, end.k, lam)
     f3, p3, st = ws.solve_on_mesh(th, f2.mesh, f2, p3, "newton", max_iter=20, line_search=False)
     if not st["success"]:
         return None
@@ -549,13 +555,7 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             if past is None:
                 end = None
             else:
-                leg.through.append(end)
-                sub = walk_leg(solver, past, k, value, verify, _depth + 1)
-                leg.steps += sub.steps
-                leg.solution, leg.end, leg.near_end, leg.reached = sub.solution, sub.end, sub.near_end, sub.reached
-                leg.through += sub.through
-                leg.status = (f"{sub.status} (through {len(leg.through)} point(s) where a segment appears or "
-                              f"vanishes: {', '.join(f'{e.value:.8g}' for e in leg.through)})")
+                _walk_on(solver, leg, end, past, value, verify, _depth, "a segment appears or vanishes")
                 break
         if end is not None and end.kind == "fold" and end.vanishing is not None and (end.pinned or _depth >= 4):
             end.without = ("the family without it was not tried (a pinned base)" if end.pinned else
@@ -563,13 +563,7 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
         elif end is not None and end.kind == "fold" and end.vanishing is not None:
             past = past_vanishing(solver, end, value)
             if past is not None:       # the segment vanishes at the fold and the family without it goes on
-                leg.through.append(end)
-                sub = walk_leg(solver, past, k, value, verify, _depth + 1)
-                leg.steps += sub.steps
-                leg.solution, leg.end, leg.near_end, leg.reached = sub.solution, sub.end, sub.near_end, sub.reached
-                leg.through += sub.through
-                leg.status = (f"{sub.status} (through {len(leg.through)} point(s) where a segment vanishes at a "
-                              f"fold of its family: {', '.join(f'{e.value:.8g}' for e in leg.through)})")
+                _walk_on(solver, leg, end, past, value, verify, _depth, "a segment vanishes at a fold of its family")
                 break
         if end is None and ms == MIN_STEPS[-1]:
             end = depth_divergence(solver, walk.state, th, k, value, float(sol.H))
@@ -579,6 +573,20 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
         leg.reached, leg.status = here, walk.status
     leg.seconds = time.perf_counter() - t0
     return leg
+
+
+def _walk_on(solver, leg: Leg, end: End, past, value: float, verify: bool, depth: int, what: str) -> None:
+    """The rest of ``leg`` from ``past``, the solution just beyond the point ``end`` that is not an
+    end of the branch (:func:`past_junction`, :func:`past_vanishing`): walked as a leg of its own
+    (:func:`walk_leg`, one level deeper) and merged into ``leg``, whose status lists the points
+    passed (``what`` happens at them)."""
+    leg.through.append(end)
+    sub = walk_leg(solver, past, leg.k, value, verify, depth + 1)
+    leg.steps += sub.steps
+    leg.solution, leg.end, leg.near_end, leg.reached = sub.solution, sub.end, sub.near_end, sub.reached
+    leg.through += sub.through
+    leg.status = (f"{sub.status} (through {len(leg.through)} point(s) where {what}: "
+                  f"{', '.join(f'{e.value:.8g}' for e in leg.through)})")
 
 
 def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
@@ -674,19 +682,9 @@ def other_side(solver, end: End, theta_back, fraction: float = 1e-3):
         fam, slope = layer_family(solver, end.segments, end.fun, end.p, end.theta, k)
         if fam is None or not np.isfinite(slope):
             return None
-        lam = lam_j + fraction * (back - lam_j)
-        f2, p2 = fam
-        p3 = np.asarray(p2, float).copy()
-        p3[1] = slope * (lam - lam_j)
-        if p3[1] <= 0:
+        start = layer_start(solver, end, (fam, slope), lam_j + fraction * (back - lam_j))
+        if start is None:
             return None
-        labels = (0,) + tuple(end.segments)
-        ws = solver.interfaces.workspace(labels, False)
-        th = _leg_theta(end.theta, k, lam)
-        f3, p3, st = ws.solve_on_mesh(th, f2.mesh, f2, p3, "newton", max_iter=20, line_search=False)
-        if not st["success"]:
-            return None
-        start = stacked_solution(solver, th, labels, f3, p3, False, dict(st))
     elif end.kind == "fold":
         ws = solver.interfaces.workspace(end.segments, end.pinned)
         b = al.follow_branch(ws, end.fun, end.p, end.theta, k, direction=int(np.sign(back - lam_j)), ds=0.02,
