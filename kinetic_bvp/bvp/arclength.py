@@ -17,8 +17,9 @@ fold, dg/dw singular).  Here the curve is followed in its arclength s ([1]_ Sec.
 * a fold is **located** by Newton on the minimally augmented system [g; sigma] = 0 ([3]_):
   sigma from the bordered system [J, b; c^T, 0][v; sigma] = [0; 1], with b and c the left and
   right null vectors of the last iterate, and its gradient -psi^T (d/dz)(J v) (psi the adjoint
-  solution) by CasADi's automatic differentiation; quadratic convergence, no second-order
-  system of size 2n as in the Moore-Spence extension.
+  solution) by a central difference of the (compiled) Jacobian along v, or CasADi's automatic
+  differentiation (:data:`SIGMA_GRADIENT`); quadratic convergence up to the difference's error,
+  no second-order system of size 2n as in the Moore-Spence extension.
 
 The linear algebra is scipy's sparse LU (``splu``) on the bordered block-banded Jacobian.
 The mesh is the start solution's along the whole branch (the curve of the discrete problem on
@@ -45,6 +46,12 @@ from .mesh import MeshFunction
 
 #: collocation -> {k: the fold test function's gradient} (:meth:`_System.sigma_gradient`)
 _SIGMA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: collocation -> {(k, numeric Jacobian): (J^T psi, psi^T dg/dtheta_k)} (:meth:`_System.sigma_gradient_at`)
+_SIGMA_FD: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: how the fold test function's gradient is computed (:meth:`_System.sigma_gradient_at`): "difference" or "ad"
+SIGMA_GRADIENT = "difference"
+#: the central difference's step along the unit of the scaled unknowns (about eps^(1/3))
+SIGMA_DIFFERENCE_STEP = 6e-6
 
 
 @dataclass
@@ -122,6 +129,36 @@ class _System:
     def decode(self, w):
         return self.col.decode(w, self.mesh, self.xs, self.ps)
 
+    def sigma_gradient_at(self, w, lam, v, psi):
+        """(d/dw, d/dlambda) of psi^T (dg/dw) v at (w, lambda), by :data:`SIGMA_GRADIENT`: "difference",
+        the central difference along v of J^T psi and psi^T dg/dlambda (two calls of the numeric, compiled
+        Jacobian: d/dw (psi^T J(w) v) = d/de J(w + e v)^T psi, the second derivatives being symmetric),
+        or "ad", :meth:`sigma_gradient` (CasADi's reverse over forward mode on the virtual machine, 27 ms
+        an evaluation on the incline's stacked problems against about 3 ms).  The gradient enters only
+        the Newton matrix of :func:`locate_fold`, whose residual [g; sigma] is exact, so the
+        difference's error (about 1e-10 relative at the step below) leaves the located fold as it is."""
+        if SIGMA_GRADIENT == "ad":
+            gw, gl = self.sigma_gradient()(w, self.P(lam), v, psi)
+            return np.array(gw).ravel(), float(np.array(gl).ravel()[0])
+        col = self.col
+        _, jac, dth = col.numeric()
+        funs = _SIGMA_FD.setdefault(col, {})
+        key = (self.k, id(jac))
+        if key not in funs:
+            wm, Pm, pm = ca.MX.sym("w", col.n_w), ca.MX.sym("P", col.n_par), ca.MX.sym("psi", col.n_w)
+            funs.clear()
+            funs[key] = (jac, ca.Function("adjoint_rows", [wm, Pm, pm],
+                                          [ca.mtimes(jac(wm, Pm)[0].T, pm), ca.dot(dth(wm, Pm)[:, self.k], pm)]))
+        f = funs[key][1]
+        vmax = float(np.max(np.abs(v)))
+        if not vmax > 0.0:
+            return np.zeros(len(w)), 0.0
+        eps = SIGMA_DIFFERENCE_STEP * max(1.0, float(np.max(np.abs(w)))) / vmax
+        P = self.P(lam)
+        ap, lp = f(w + eps * v, P, psi)
+        am, lm = f(w - eps * v, P, psi)
+        return (np.array(ap).ravel() - np.array(am).ravel()) / (2.0 * eps), (float(lp) - float(lm)) / (2.0 * eps)
+
     def sigma_gradient(self):
         """(w, P, v, psi) -> (d/dw, d/dtheta_k) of psi^T (dg/dw) v (MX, by AD of the symbolic g; built
         once per collocation and k, shared by every fold located or followed on it)."""
@@ -169,12 +206,93 @@ def _lu(A, sign: bool = True):
     return lu, int(np.prod(np.sign(d))) * _perm_parity(lu.perm_r) * _perm_parity(lu.perm_c)
 
 
+class BorderedLU:
+    """Solves of the bordered system A = [J, b; c^T, d] (J sparse n x n, b and c n-vectors, d a scalar)
+    from one sparse LU of J: block elimination, x_2 = (r_2 - c^T J^-1 r_1) / s with the Schur complement
+    s = d - c^T J^-1 b, x_1 = J^-1 r_1 - x_2 J^-1 b, then iterative refinement against A itself (at most
+    :data:`BORDER_REFINEMENTS` steps, until the residual reaches the rounding of A x).
+
+    Why not one LU of A: the dense border row and column make SuperLU's fill grow twentyfold (the
+    incline's stacked Jacobian of 2,414 unknowns: 17,434 nonzeros, 346,416 in the factors of A,
+    17 ms a factorisation, against 1.3 ms for J in its own block-banded order).  Near a fold J is
+    nearly singular, and plain block elimination loses digits in the cancelling null-vector
+    components of J^-1 r_1 and J^-1 b ([1]_ Sec. 3.6); the refinement, with A applied exactly,
+    recovers them (the same idea as Govaerts' mixed block elimination).  J exactly singular to
+    SuperLU: one LU of A (:func:`_lu`).  ``sign``: the sign of det A = det J * s (J's from its
+    factors).
+
+    .. [1] W. Govaerts, *Numerical Methods for Bifurcations of Dynamical Equilibria*, SIAM, 2000.
+    """
+
+    def __init__(self, J, b, c, d: float, sign: bool = False, lu=None):
+        from scipy.sparse.linalg import splu
+        self.J = J.tocsc()
+        self.b, self.c, self.d = np.asarray(b, float).ravel(), np.asarray(c, float).ravel(), float(d)
+        self.sign, self._whole = 0, None
+        try:
+            self.lu = lu if lu is not None else splu(self.J, permc_spec="NATURAL")
+            self.yb = self.lu.solve(self.b)
+            self.s = self.d - float(self.c @ self.yb)
+            ok = np.isfinite(self.s) and self.s != 0.0 and np.all(np.isfinite(self.yb))
+        except RuntimeError:                         # J exactly singular to SuperLU
+            ok = False
+        if not ok:
+            self._whole, self.sign = _lu(_bordered(self.J, self.b, self.c, self.d), sign)
+            return
+        self.yc = None                               # J^-T c, for transposed solves (on first use)
+        if sign:
+            u = self.lu.U.diagonal()
+            self.sign = (int(np.prod(np.sign(u))) * _perm_parity(self.lu.perm_r) * _perm_parity(self.lu.perm_c)
+                         * int(np.sign(self.s)))
+
+    def _once(self, r, trans: bool):
+        r1, r2 = r[:-1], float(r[-1])
+        if not trans:
+            y = self.lu.solve(r1)
+            x2 = (r2 - float(self.c @ y)) / self.s
+            return np.append(y - x2 * self.yb, x2)
+        if self.yc is None:
+            self.yc = self.lu.solve(self.c, trans="T")
+        y = self.lu.solve(r1, trans="T")
+        x2 = (r2 - float(self.b @ y)) / self.s
+        return np.append(y - x2 * self.yc, x2)
+
+    def _apply(self, x, trans: bool):
+        x1, x2 = x[:-1], float(x[-1])
+        if not trans:
+            return np.append(self.J @ x1 + x2 * self.b, float(self.c @ x1) + self.d * x2)
+        return np.append(self.J.T @ x1 + x2 * self.c, float(self.b @ x1) + self.d * x2)
+
+    def solve(self, r, trans: str = "N"):
+        """A^-1 r (``trans`` "T": A^-T r), like SuperLU's solve."""
+        r = np.asarray(r, float).ravel()
+        if self._whole is not None:
+            return self._whole.solve(r, trans=trans)
+        tr = trans == "T"
+        if getattr(self, "_norm", None) is None:    # ||A||_inf (rows of J^T: columns of J, for A^T)
+            aJ = abs(self.J)
+            rows = np.asarray((aJ.T if tr else aJ).sum(axis=1)).ravel() + np.abs(self.c if tr else self.b)
+            self._norm = max(float(np.max(rows)), float(np.sum(np.abs(self.b if tr else self.c))) + abs(self.d))
+        x = self._once(r, tr)
+        for _ in range(BORDER_REFINEMENTS):
+            res = r - self._apply(x, tr)
+            floor = 8.0 * np.finfo(float).eps * (np.max(np.abs(r)) + self._norm * np.max(np.abs(x)))
+            if not np.all(np.isfinite(res)) or np.max(np.abs(res)) <= floor:
+                break
+            x = x + self._once(res, tr)
+        return x
+
+
+#: iterative-refinement steps of a bordered solve (:class:`BorderedLU`)
+BORDER_REFINEMENTS = 2
+
+
 def _tangent(sysm: _System, w, lam, t_prev):
     """Unit tangent (dw, dlambda/lambda_scale) continuing t_prev, and the sign of det."""
     J, g, gl = sysm.jac(w, lam)
-    A = _bordered(J, gl * sysm.lam_scale, t_prev[:-1], t_prev[-1])
-    lu, sign = _lu(A)
-    rhs = np.zeros(A.shape[0])
+    lu = BorderedLU(J, gl * sysm.lam_scale, t_prev[:-1], t_prev[-1], sign=True)
+    sign = lu.sign
+    rhs = np.zeros(J.shape[0] + 1)
     rhs[-1] = 1.0
     t = lu.solve(rhs)
     return t / np.linalg.norm(t), sign
@@ -189,8 +307,7 @@ def _correct(sysm: _System, w, lam, t, z_pred, tol: float, max_iter: int):
         z = np.append(w, lam / sysm.lam_scale)
         r = np.append(g, t @ (z - z_pred))
         try:
-            lu, _ = _lu(_bordered(J, gl * sysm.lam_scale, t[:-1], t[-1]), sign=False)
-            dz = -lu.solve(r)
+            dz = -BorderedLU(J, gl * sysm.lam_scale, t[:-1], t[-1]).solve(r)
         except RuntimeError:          # singular
             return w, lam, it, False
         w, lam = w + dz[:-1], lam + dz[-1] * sysm.lam_scale
@@ -303,15 +420,13 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
     n = len(w)
     J, _, _ = sysm.jac(w, lam)
     c, b = _null_guesses(J, guess_null)
-    grad = sysm.sigma_gradient()
     sigma, res, v = math.nan, math.nan, c
     for it in range(1, max_iter + 1):
         J, g, gl = sysm.jac(w, lam)
         if not np.all(np.isfinite(g)):
             break
-        Ab = _bordered(J, b, c, 0.0)
         try:
-            lu, _ = _lu(Ab, sign=False)
+            lu = BorderedLU(J, b, c, 0.0)
         except RuntimeError:                  # singular bordered system: no fold near this start
             break
         rhs = np.zeros(n + 1)
@@ -320,11 +435,10 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
         v, sigma = vs[:n], vs[n]
         psis = lu.solve(rhs, trans="T")
         psi = psis[:n]
-        gw, glam = (np.array(x).ravel() for x in grad(w, sysm.P(lam), v, psi))
+        gw, glam = sysm.sigma_gradient_at(w, lam, v, psi)
         # sigma_z = -psi^T (d/dz)(J v)
-        A = _bordered(J, gl, -gw, -float(glam[0]))
-        try:
-            dz = -_lu(A, sign=False)[0].solve(np.append(g, sigma))
+        try:         # the same J: its LU shared, unless J itself was singular to it
+            dz = -BorderedLU(J, gl, -gw, -glam, lu=getattr(lu, "lu", None)).solve(np.append(g, sigma))
         except RuntimeError:
             break
         w, lam = w + dz[:-1], lam + dz[-1]
@@ -389,9 +503,8 @@ def locate_where(ws, fun: MeshFunction, p, theta, k: int, j: int, value: float, 
         res = float(np.max(np.abs(r)))
         if not np.all(np.isfinite(r)):
             break
-        A = _bordered(J, gl, row, 0.0)
         try:
-            dz = -_lu(sps.csc_matrix(A), sign=False)[0].solve(r)
+            dz = -BorderedLU(J, gl, row, 0.0).solve(r)
         except RuntimeError:
             break
         w, lam = w + dz[:-1], lam + dz[-1]

@@ -125,6 +125,12 @@ def interval_kernels(bvp: BVP, degree: int, scheme: str) -> IntervalKernels:
     return bvp._functions[key]
 
 
+#: :meth:`Collocation.tangent` where only theta moves: dg/dtheta from the numeric (compiled) theta
+#: kernel times the step (True), or the forward derivative of the symbolic g on the VM (False; the
+#: same first-order change, differing at 1e-11)
+TANGENT_NUMERIC = True
+
+
 class Collocation:
     """Collocation NLP of a :class:`BVP` on N intervals, degree K (see module docstring).
 
@@ -351,9 +357,24 @@ class Collocation:
 
         dw = -(dg/dw)^-1 (dg/dP dP) at (w, P): the implicit-function-theorem predictor of
         continuation (dg/dP dP by one forward-mode directional derivative, the solve by
-        :meth:`implicit_solve_expr`).  NaN where the Jacobian cannot be factorised.
+        :meth:`implicit_solve_expr`; where dP moves theta alone, as in every continuation step,
+        dg/dtheta dtheta from the numeric theta-derivative, :data:`TANGENT_NUMERIC`).  NaN where the
+        Jacobian cannot be factorised.
         """
-        _, jac, _ = self.numeric()
+        _, jac, dth = self.numeric()
+        dP = np.asarray(dP, float).ravel()
+        nt = self.bvp.n_theta
+        if TANGENT_NUMERIC and not np.any(dP[nt:]):
+            # only theta moves: dg/dtheta (the mapped theta-derivative kernel, compiled once loaded)
+            # times the step, then one sparse LU
+            if getattr(self, "_implicit", (None,))[0] is not jac:
+                wm, Pm, rm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par), ca.MX.sym("r", self.n_g)
+                self._implicit = (jac, ca.Function("implicit", [wm, Pm, rm], [-ca.solve(jac(wm, Pm)[0], rm, "csparse")]))
+            try:
+                rhs = np.asarray(dth(w, P).full()) @ dP[:nt]
+                return np.array(self._implicit[1](w, P, rhs)).ravel()
+            except RuntimeError:
+                return np.full(self.n_w, np.nan)
         if getattr(self, "_tangent", (None,))[0] is not jac:
             # dg/dP dP by forward AD of the symbolic g (the kernels carry no derivatives), the
             # Jacobian from the numeric (compiled) one: the same operations as on the VM alone, so

@@ -52,13 +52,17 @@ class Path:
 @dataclass(frozen=True)
 class StepControl:
     """Step in s: ``first``; times ``grow`` (at most 1) after a step of at most ``easy_iterations``
-    iterations; halved after a failure; the path stops below ``min_step`` or after ``max_steps``."""
+    iterations; halved after a failure; the path stops below ``min_step`` or after ``max_steps``.
+    ``hold_after_rejection``: the step that follows a rejected one is not grown, even if easy
+    (the usual rule of step-size control after a rejection: a step that has just been halved
+    and succeeded is not doubled straight back to the size that failed)."""
 
     first: float = 1.0
     grow: float = 2.0
     easy_iterations: int = 4
     min_step: float = 1.0 / 1024
     max_steps: int = 200
+    hold_after_rejection: bool = False
 
 
 @dataclass
@@ -88,6 +92,7 @@ def follow(path: Path, state: tuple, step: Callable, control: StepControl = Step
     and returns the state to go on from.  ``deadline``: a ``time.perf_counter()`` value.
     """
     s, ds, steps, record, failed = 0.0, control.first, 0, [], None
+    rejected = False           # the last attempted step was rejected
     while s < 1.0 - 1e-12:
         if steps >= control.max_steps:
             return PathResult("too many steps", s, state, steps, record, failed)
@@ -101,10 +106,11 @@ def follow(path: Path, state: tuple, step: Callable, control: StepControl = Step
         if info["success"]:
             easy = info["iterations"] <= control.easy_iterations
             state, s = (after_step(new, s_try) if after_step is not None else new), s_try
-            if easy:
+            if easy and not (rejected and control.hold_after_rejection):
                 ds = min(1.0, ds * control.grow)
+            rejected = False
         else:
-            failed = info
+            failed, rejected = info, True
             ds *= 0.5
             if ds < control.min_step:
                 return PathResult("step too small", s, state, steps, record, failed)

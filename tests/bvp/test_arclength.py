@@ -135,3 +135,60 @@ def test_a_fold_is_followed_in_a_second_parameter():
     for a, f in curve:
         assert f.converged and abs(f.lam * a / lam20 - 1) < 1e-10, (a, f.lam)
         assert abs(f.lam * a - LAM_FOLD) < 1e-7 * LAM_FOLD
+
+
+def _near_singular(n=300, delta=1e-11, seed=0):
+    """The 1-D Laplacian shifted to within ``delta`` of its smallest eigenvalue (sparse, nearly
+    singular, null vector sin(pi i / (n + 1))), with a random border."""
+    import scipy.sparse as sps
+    lam_min = 2.0 - 2.0 * math.cos(math.pi / (n + 1))
+    J = sps.diags([-np.ones(n - 1), (2.0 - lam_min + delta) * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csc")
+    rng = np.random.default_rng(seed)
+    return J, rng.standard_normal(n), rng.standard_normal(n), rng.standard_normal(n + 1)
+
+
+@pytest.mark.parametrize("delta", [1e-2, 1e-8, 1e-13])
+def test_bordered_solves_from_the_lu_of_j_agree_with_a_dense_solve(delta):
+    # block elimination on a nearly singular J cancels the null-vector components of J^-1 r and
+    # J^-1 b (about 1/delta each); the refinement against A restores the digits (with it removed,
+    # delta = 1e-13 is wrong in the 4th digit)
+    J, b, c, r = _near_singular(delta=delta)
+    A = np.block([[J.toarray(), b[:, None]], [c[None, :], np.array([[0.7]])]])
+    B = al.BorderedLU(J, b, c, 0.7, sign=True)
+    for trans, M in (("N", A), ("T", A.T)):
+        x = B.solve(r, trans)
+        ref = np.linalg.solve(M, r)
+        assert np.max(np.abs(x - ref)) <= 1e-9 * np.max(np.abs(ref)), (trans, delta)
+    assert B.sign == int(np.sign(np.linalg.det(A)))
+
+
+def test_a_bordered_system_with_exactly_singular_j_falls_back_to_one_lu_of_the_whole():
+    import scipy.sparse as sps
+    n = 6
+    J = sps.csc_matrix(np.diag([1.0, 2.0, 0.0, 3.0, 4.0, 5.0]))      # SuperLU: exactly singular
+    b, c = np.eye(n)[2], np.eye(n)[2]
+    A = np.block([[J.toarray(), b[:, None]], [c[None, :], np.zeros((1, 1))]])
+    B = al.BorderedLU(J, b, c, 0.0, sign=True)
+    r = np.arange(1.0, n + 2)
+    assert np.allclose(B.solve(r), np.linalg.solve(A, r), rtol=1e-14, atol=1e-14)
+    assert B.sign == int(np.sign(np.linalg.det(A)))
+
+
+def test_the_fold_test_functions_gradient_by_differences_agrees_with_its_ad(bratu, monkeypatch):
+    # the gradient of psi^T J(w) v: a wrong step, sign or a missing factor 2 in the central difference
+    # breaks the agreement; the located fold is the same with either (its residual is exact)
+    ws, br = bratu
+    q = br.points[len(br.points) // 3]
+    sysm = al._System(ws, q.fun, q.p, [q.lam], 0, 1.0)
+    rng = np.random.default_rng(5)
+    v, psi = rng.standard_normal(len(sysm.w0)), rng.standard_normal(len(sysm.w0))
+    monkeypatch.setattr(al, "SIGMA_GRADIENT", "ad")
+    gw_ad, gl_ad = sysm.sigma_gradient_at(sysm.w0, q.lam, v, psi)
+    fold_ad = al.locate_fold(ws, q.fun, q.p, [q.lam], 0)
+    monkeypatch.setattr(al, "SIGMA_GRADIENT", "difference")
+    gw, gl = sysm.sigma_gradient_at(sysm.w0, q.lam, v, psi)
+    fold = al.locate_fold(ws, q.fun, q.p, [q.lam], 0)
+    assert np.max(np.abs(gw - gw_ad)) <= 1e-7 * np.max(np.abs(gw_ad))
+    assert abs(gl - gl_ad) <= 1e-7 * abs(gl_ad)
+    assert fold.converged and fold_ad.converged and abs(fold.lam - fold_ad.lam) <= 1e-12 * fold.lam
+    assert fold.iterations <= fold_ad.iterations + 1

@@ -134,3 +134,9 @@ def test_theta_jacobian_and_tangent_are_the_implicit_function_theorem(formulatio
     J = np.array(col.jacobian_function()(w, P))
     dense = -np.linalg.solve(J, np.array(ad) @ dP[:2])
     np.testing.assert_allclose(col.tangent(w, P, dP), dense, rtol=1e-9, atol=1e-12)
+    # a change of the mesh too (not theta alone): the forward derivative of g in all of P, not
+    # the theta kernel times the step
+    dP[2:7] = 0.01 * rng.standard_normal(5)
+    dgdP = ca.Function("adP", [col.w_sym, col.P_sym], [ca.jacobian(col.g_sym, col.P_sym)])(w, P)
+    np.testing.assert_allclose(col.tangent(w, P, dP), -np.linalg.solve(J, np.array(dgdP) @ dP),
+                               rtol=1e-9, atol=1e-12)

@@ -223,3 +223,26 @@ def test_a_junction_whose_layer_family_needs_full_newton_steps_is_located():
     assert r.beyond_fold and r.end.kind == "junction", r.reason
     assert math.degrees(r.end.value) == pytest.approx(26.536085, abs=1e-5)
     assert r.end.change_on_halving < 1e-8
+
+
+def test_a_failed_remedy_of_a_step_is_not_retried_from_the_same_point(monkeypatch):
+    # stress-run case c0083 (20.41 deg, hold-up 31.5, e 0.700, c 0.614, psi 0.629): a step of the walk
+    # predicts a thin segment to nothing; dropping it fails there, and the shorter steps from the same
+    # point do not try it again (the step is halved); the case still converges
+    from kinetic_bvp.bvp import continuation as cont
+    from kinetic_bvp.scenes.incline import exact
+    records, solved = [], []
+    follow = cont.follow
+
+    def recording(path, state, step, *args, **kw):
+        res = follow(path, state, step, *args, **kw)
+        records.append(res.record)
+        return res
+    monkeypatch.setattr(exact, "follow", recording)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(20.4068, 31.524, 0.7005, 0.6138, 0.62939))
+    assert r.solution is not None and r.solution.converged, r.reason
+    skipped = [(i, j) for i, rec in enumerate(records) for j, x in enumerate(rec) if "(not retried: drop)" in x[1]]
+    assert skipped, records
+    for i, j in skipped:        # a failed step just before it, from the same point (a longer step)
+        assert j > 0 and not records[i][j - 1][1].startswith("success") and records[i][j - 1][0] > records[i][j][0]

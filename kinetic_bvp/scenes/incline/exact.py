@@ -496,6 +496,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
         labels, ifaces, whole, ends = stacked_topology(solver, fun, p, theta, pin)
         return (labels, ifaces), whole, ends
 
+    tried = {"state": None}       # the remedies of failed steps tried from the current point (step)
+
     def step(state, s0, s1, ds):
         fun, p, info = state
         lab, pin = info["labels"], info["pin"]
@@ -504,17 +506,27 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
         f2, p2, st = ws.solve_on_mesh(path(s1), fun.mesh, start, pg, method="newton", max_iter=STEP_ITERATIONS,
                                       line_search=False)
         st = dict(st, labels=lab, pin=pin)
-        _, whole0, ends0 = topo(fun, p, path(s0), pin)
+        if tried["state"] is not state:        # a new point of the path: nothing tried from it yet
+            tried.update(state=state, whole=None, failed=set())
 
-        def resolve(new, ifaces, new_pin, weight=0.5):
+        def resolve(new, ifaces, new_pin, weight=0.5, why=None):
             """Solve the topology ``new`` at s1 from the current solution (a layer or a pinned
-            base appearing or vanishing on the way)."""
+            base appearing or vanishing on the way).  ``why``: the remedy for a failed step this is
+            (a segment dropped, a pinned base's weight leaving [0, 1]); one that failed from this
+            point is not tried again at a shorter step (the stress run: 303 of 322 such retries
+            failed), the step is halved instead."""
+            if why is not None and why in tried["failed"]:
+                return f2, p2, dict(st, success=False, status=st["status"] + f" (not retried: {why[0]})")
+            if tried["whole"] is None:
+                tried["whole"] = topo(fun, p, path(s0), pin)[1]
             ws2 = solver.interfaces.workspace(new, new_pin)
-            start2 = restack(solver, whole0, fun.mesh, new, ifaces, new_pin)
+            start2 = restack(solver, tried["whole"], fun.mesh, new, ifaces, new_pin)
             q0 = np.array([pg[0]] + list(ifaces)
                           + (solver.interfaces.pinned_unknowns(weight, path(s1)) if new_pin else []))
             f3, p3, st3 = ws2.solve_on_mesh(path(s1), fun.mesh, start2, q0, "newton", max_iter=STEP_ITERATIONS,
                                           line_search=False)
+            if why is not None and not st3["success"]:
+                tried["failed"].add(why)
             return f3, p3, dict(st3, labels=tuple(new), pin=new_pin)
 
         m = len(lab)
@@ -530,11 +542,11 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
                 # base layer that vanishes leaves the base pinned at the switch (weight 0 there)
                 new, ifaces = drop_segment(lab, list(pa[1:m]), gone)
                 new_pin = pin or (gone == 0 and lab[0] == 0)
-                return resolve(new, ifaces, new_pin, float(pa[m]) if pin else 0.0)
+                return resolve(new, ifaces, new_pin, float(pa[m]) if pin else 0.0, why=("drop", gone))
             if pin:              # the weight leaves [0, 1]
                 if pg[m] < 0.5:      # at the collisional end: a collisional base layer appears
-                    return resolve((0,) + tuple(lab), [1e-4] + list(pa[1:m]), False)
-                return resolve(lab, list(pa[1:m]), False)       # at the dense end: the base unpins
+                    return resolve((0,) + tuple(lab), [1e-4] + list(pa[1:m]), False, why=("layer appears",))
+                return resolve(lab, list(pa[1:m]), False, why=("base unpins",))  # at the dense end
             return f2, p2, dict(st, success=False)
         (new, ifaces), whole, ends = topo(f2, p2, path(s1), pin)
         if new != tuple(lab):            # a layer appeared or vanished: solve the new topology here
@@ -560,7 +572,8 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
                      nm.degree + 1, (1, 2), nm.max_intervals)
 
     walk = follow(path, (fun0, np.asarray(p0, float), {"labels": tuple(labels), "pin": pin0}), step,
-                  StepControl(first=1.0, grow=1.6, easy_iterations=6, min_step=min_step, max_steps=max_steps),
+                  StepControl(first=1.0, grow=1.6, easy_iterations=6, min_step=min_step, max_steps=max_steps,
+                              hold_after_rejection=True),
                   after_step=adapt, deadline=solver._deadline)
     if not walk.ok:
         return None, walk
