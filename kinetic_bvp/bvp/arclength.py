@@ -36,6 +36,7 @@ the discrete problem's fold, converging with the mesh at the scheme's order).
 from __future__ import annotations
 
 import math
+import time
 import weakref
 from dataclasses import dataclass, field
 
@@ -321,7 +322,7 @@ def _correct(sysm: _System, w, lam, t, z_pred, tol: float, max_iter: int):
 def follow_branch(ws, fun: MeshFunction, p, theta, k: int, lam_stop=None, direction: int = 1,
                   ds: float = 0.05, ds_min: float = 1e-6, ds_max: float = 0.5, max_steps: int = 200,
                   lam_scale: float | None = None, tol: float = 1e-10, max_iter: int = 8,
-                  locate: bool = True, stop_at_fold: int | None = None) -> Branch:
+                  locate: bool = True, stop_at_fold: int | None = None, deadline: float | None = None) -> Branch:
     """Follow the solution ``fun`` (unknowns ``p``) of ``ws`` at ``theta`` along its branch in
     lambda = theta[k] by pseudo-arclength continuation (module docstring).
 
@@ -330,7 +331,8 @@ def follow_branch(ws, fun: MeshFunction, p, theta, k: int, lam_stop=None, direct
     for ``max_steps`` steps.  ``ds``: the first step in the scaled arclength
     (||dw||^2 + (dlambda / lambda_scale)^2, w the solver's scaled unknowns; ``lam_scale``
     default max(|lambda_0|, 1)).  Every fold met is located (:func:`locate_fold`) if ``locate``;
-    ``stop_at_fold``: stop after that many folds.  Returns a :class:`Branch`.
+    ``stop_at_fold``: stop after that many folds; ``deadline``: a ``time.perf_counter()`` value, past
+    which the branch stops with status "time limit".  Returns a :class:`Branch`.
     """
     lam0 = float(np.asarray(theta, float)[k])
     sysm = _System(ws, fun, p, theta, k, lam_scale or max(abs(lam0), 1.0))
@@ -347,6 +349,9 @@ def follow_branch(ws, fun: MeshFunction, p, theta, k: int, lam_stop=None, direct
     s_total = 0.0
     lo, hi = (-math.inf, math.inf) if lam_stop is None else (float(min(lam_stop)), float(max(lam_stop)))
     for _ in range(max_steps):
+        if deadline is not None and time.perf_counter() > deadline:
+            out.status = "time limit"
+            return out
         z = np.append(w, lam / sysm.lam_scale)
         z_pred = z + ds * t
         w2, lam2, iters, ok = _correct(sysm, z_pred[:-1].copy(), z_pred[-1] * sysm.lam_scale, t, z_pred,

@@ -192,3 +192,12 @@ def test_the_fold_test_functions_gradient_by_differences_agrees_with_its_ad(brat
     assert abs(gl - gl_ad) <= 1e-7 * abs(gl_ad)
     assert fold.converged and fold_ad.converged and abs(fold.lam - fold_ad.lam) <= 1e-12 * fold.lam
     assert fold.iterations <= fold_ad.iterations + 1
+
+
+def test_a_branch_past_its_deadline_stops_with_the_time_limit():
+    import time
+    ws = _workspace(lambda y, lam: -lam * ca.exp(y))
+    fun, p = _solve(ws, 1.0, 10)
+    br = al.follow_branch(ws, fun, p, [1.0], 0, lam_stop=(0.5, 4.0), deadline=time.perf_counter() - 1.0)
+    assert br.status == "time limit" and len(br.points) == 1
+    assert al.follow_branch(ws, fun, p, [1.0], 0, lam_stop=(0.5, 4.0), max_steps=3).status == "too many steps"

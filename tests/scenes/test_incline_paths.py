@@ -246,3 +246,30 @@ def test_a_failed_remedy_of_a_step_is_not_retried_from_the_same_point(monkeypatc
     assert skipped, records
     for i, j in skipped:        # a failed step just before it, from the same point (a longer step)
         assert j > 0 and not records[i][j - 1][1].startswith("success") and records[i][j - 1][0] > records[i][j][0]
+
+
+def test_a_branch_rising_almost_vertically_is_followed_by_arclength_to_its_fold():
+    # stress-run case c0301 (24.2 deg, hold-up 22.7, e 0.909, c 0.665, psi 1.535): going up in
+    # inclination the chain core vanishes at 16.0692 deg and the family dense | collisional goes on
+    # from there, but almost vertically (H/d 41.3 -> 43.2 within 0.0016 deg): natural steps of 2^-12
+    # of the leg fail, the fold's Newton from there does not reach it, and pseudo-arclength steps
+    # find the fold at 16.0728 deg (before: continuation_failed 3.5e-5 rad past the vanishing point)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(24.2127, 22.7182, 0.9087, 0.6651, 1.53505))
+    assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is None, r.reason
+    assert math.degrees(r.end.value) == pytest.approx(16.072758, abs=1e-5)
+    assert r.end.segments == (1, 0) and r.end.change_on_halving < 1e-8 and r.end.H > 43.0
+
+
+def test_a_junction_under_a_thin_segment_is_passed_closer_to_it():
+    # stress-run case c0285 (33.4 deg, hold-up 93.6, e 0.690, c 0.739, psi 1.441): the pinned base's
+    # weight reaches 0 at 25.769 deg under a dense segment of 0.0013 of the depth; a collisional layer
+    # started 1e-3 of the leg beyond the junction would be thicker than that segment, so the layer
+    # family is started closer (1e-4 of the leg), and the branch goes on to a fold at 25.7718 deg
+    # where a segment vanishes (before: continuation_failed at the junction)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(33.4143, 93.6151, 0.6901, 0.7392, 1.44085))
+    assert r.beyond_fold and r.end.kind == "fold", r.reason
+    assert "through 1 point(s) where a segment appears or vanishes" in r.legs[-1][3]
+    passed = float(r.legs[-1][3].split("appears or vanishes: ")[1].rstrip(")"))
+    assert 25.768 < math.degrees(passed) < math.degrees(r.end.value) == pytest.approx(25.771811, abs=1e-5)

@@ -319,6 +319,64 @@ def topology_edge(solver, state, th, k: int, value: float, bisections: int = 22)
     return End(k, float(lam), "edge", t, float(q[0]), float(g), its, labels, f.N, abs(bad - lam), f, q, pin)
 
 
+#: :func:`arclength_end`: the most pseudo-arclength steps, the first step (scaled arclength) and the
+#: most seconds it spends
+ARCLENGTH_STEPS = 150
+ARCLENGTH_FIRST_STEP = 0.01
+ARCLENGTH_SECONDS = 5.0
+
+
+def arclength_end(solver, state, th, k: int, value: float) -> End | None:
+    """Where a walk in theta[k] stopped at its finest step and :func:`locate_end` found nothing
+    near: the branch of ``state``'s family followed from there by pseudo-arclength
+    (:func:`~kinetic_bvp.bvp.arclength.follow_branch`) towards ``value``, for at most
+    :data:`ARCLENGTH_STEPS` steps, to the first fold it meets, located (minimally augmented Newton)
+    and checked on a fitted and a halved mesh (as :func:`locate_end`): that fold is the end of the
+    branch if it lies ahead and the family's segments still hold there.  None otherwise (the branch
+    leaves the leg, stops, or its segments change first).
+
+    Where it matters (stress-run case c0301): past the point where its chain core vanished, the
+    family dense | collisional rises almost vertically in the inclination (H/d from 41.3 to 43.0
+    within 0.0016 deg), so natural-parameter steps of 2^-12 of the leg fail, and its fold, 0.0016
+    deg ahead, is too far in the depth for the fold's Newton from the last point; arclength steps
+    reach it in 69 steps.  Not for a pinned base (its family ends where its weight leaves [0, 1], a
+    junction of :func:`locate_end`, which the arclength would walk past)."""
+    from .exact import stacked_topology
+    fun, p, info = state
+    labels, pin = tuple(info["labels"]), bool(info["pin"])
+    if pin:
+        return None
+    budget = time.perf_counter() + ARCLENGTH_SECONDS
+    deadline = budget if solver._deadline is None else min(budget, solver._deadline)
+    ws = solver.interfaces.workspace(labels, pin)
+    lam0 = float(th[k])
+    direction = 1 if value > lam0 else -1
+    try:
+        b = al.follow_branch(ws, fun, p, th, k, direction=direction, ds=ARCLENGTH_FIRST_STEP,
+                             max_steps=ARCLENGTH_STEPS, lam_stop=(lam0, value), stop_at_fold=1,
+                             max_iter=8, deadline=deadline)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        return None
+    if b.status != "fold" or not b.folds:
+        return None
+    j = b.folds[0]
+    if not (j.converged and np.isfinite(j.lam) and (j.lam - lam0) * direction > 0 and (value - j.lam) * direction >= 0):
+        return None
+    if stacked_topology(solver, j.fun, j.p, _leg_theta(th, k, float(j.lam)), pin)[0] != labels:
+        return None
+
+    def locate(f, q, t):
+        try:
+            return al.locate_fold(ws, f, q, t, k, max_iter=FOLD_ITERATIONS)
+        except (RuntimeError, ValueError, np.linalg.LinAlgError):
+            return None
+    j, n_int, change = _accurate(solver, ws, locate, j, th, k, info.get("x_scale"))
+    if j is None:
+        return None
+    return End(k, float(j.lam), "fold", _leg_theta(th, k, float(j.lam)), float(j.p[0]), float(j.residual),
+               int(j.iterations), labels, n_int, change, j.fun, np.asarray(j.p, float), pin)
+
+
 #: a walk that stops with the depth grown this many times over its leg's start is checked for a
 #: divergence of the depth (:func:`depth_divergence`)
 DIVERGENCE_GROWTH = 10.0
@@ -413,7 +471,13 @@ def past_junction(solver, end: End, value: float, fraction: float = 1e-3):
     tangent gives: an unverified stacked solution to walk on from towards theta[k] = ``value``, or
     None if it does not solve there.  (continue_exact's own switch, a layer of 1e-4 from the pinned
     solution, fails where the layer grows slowly: stress-run case c0298.)"""
-    return layer_start(solver, end, end.layer, end.value + fraction * (value - end.value))
+    for f in (fraction, 0.1 * fraction, 0.01 * fraction):
+        # closer where the first fails: a thin segment just above the layer (stress-run case c0285,
+        # a dense base segment of 0.0013 of the depth) leaves the layer little room
+        out = layer_start(solver, end, end.layer, end.value + f * (value - end.value))
+        if out is not None:
+            return out
+    return None
 
 
 def layer_start(solver, end: End, family, lam: float):
@@ -421,16 +485,20 @@ def layer_start(solver, end: End, family, lam: float):
     (Newton from ``family`` = (its solution (fun, p) at the junction, d(layer)/dlambda) with the
     layer its tangent gives there): an unverified stacked solution, or None if that layer is not
     positive or Newton fails (:func:`past_junction` ahead, :func:`other_side` behind)."""
+    from ...bvp.continuation import tangent_predictor
     from .exact import stacked_solution
     (f2, p2), slope = family
-    p3 = np.asarray(p2, float).copy()
-    p3[1] = slope * (lam - end.value)
-    if not p3[1] > 0:
-        return None
     labels = (0,) + tuple(end.segments)
     ws = solver.interfaces.workspace(labels, False)
     th = _leg_theta(end.theta, end.k, lam)
-    f3, p3, st = ws.solve_on_mesh(th, f2.mesh, f2, p3, "newton", max_iter=20, line_search=False)
+    # the family's tangent for the profile and every interface (the layer's is ``slope``)
+    start, p3 = tangent_predictor(ws, f2, p2, end.theta, th)
+    p3 = np.asarray(p3, float).copy()
+    p3[1] = slope * (lam - end.value)
+    m = len(labels)
+    if not p3[1] > 0 or not np.all(np.diff(np.concatenate([[0.0], p3[1:m], [1.0]])) > 0):
+        return None
+    f3, p3, st = ws.solve_on_mesh(th, f2.mesh, start, p3, "newton", max_iter=20, line_search=False)
     if not st["success"]:
         return None
     return stacked_solution(solver, th, labels, f3, p3, False, dict(st))
@@ -557,6 +625,11 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             else:
                 _walk_on(solver, leg, end, past, value, verify, _depth, "a segment appears or vanishes")
                 break
+        if end is None and ms == MIN_STEPS[-1]:
+            # nothing located near where the finest walk stopped: a depth that runs away, else the
+            # family followed by arclength to a fold further on (a vanishing fold is passed below)
+            end = (depth_divergence(solver, walk.state, th, k, value, float(sol.H))
+                   or arclength_end(solver, walk.state, th, k, value))
         if end is not None and end.kind == "fold" and end.vanishing is not None and (end.pinned or _depth >= 4):
             end.without = ("the family without it was not tried (a pinned base)" if end.pinned else
                            "the family without it was not tried (four such points passed on this leg already)")
@@ -565,8 +638,6 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             if past is not None:       # the segment vanishes at the fold and the family without it goes on
                 _walk_on(solver, leg, end, past, value, verify, _depth, "a segment vanishes at a fold of its family")
                 break
-        if end is None and ms == MIN_STEPS[-1]:
-            end = depth_divergence(solver, walk.state, th, k, value, float(sol.H))
         if end is not None:
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
             break
