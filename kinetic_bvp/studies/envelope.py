@@ -559,19 +559,18 @@ class _PathWorker:
                 if r.solution is not None or r.beyond_fold or r.timed_out:
                     break
                 tried.append(f"from {self.done[k][1]}: {r.reason}")
-            if (r.beyond_fold and r.end.kind == "edge" and not getattr(start_sol, "converged", False)
+            if (r.beyond_fold and _weak_end(r) and not getattr(start_sol, "converged", False)
                     and time.perf_counter() < deadline):
-                # an edge reached from an unverified point next to another end is the weakest of the
-                # ends (a change of segments continuation did not pass; in a first full run 9 of the
-                # 10 cases whose outcome differed between runs were such): confirmed from the nearest
-                # verified solution
+                # an end reached from an unverified point next to another end, where it is an edge or
+                # lies at the start itself, is the weakest of the statements: confirmed from the
+                # nearest verified solution (_weak_end)
                 d = [np.linalg.norm(x - v) for x, _, _ in self.done]
                 ver = [i for i in np.argsort(d) if getattr(self.done[i][2], "converged", False)]
                 if ver:
                     r2 = paths.reach(sv, self.done[ver[0]][2], th, deadline=deadline)
                     if r2.solution is not None or r2.beyond_fold:
-                        tried.append(f"from {self.done[k][1]}: {r.reason} (not taken: an edge reached from an "
-                                     "unverified start, confirmed from a verified one)")
+                        tried.append(f"from {self.done[k][1]}: {r.reason} (not taken: {_weak_end(r)} reached from "
+                                     "an unverified start, confirmed from a verified one)")
                         r, k = r2, int(ver[0])
                         start_sol, start = self.done[k][2], f"path from {self.done[k][1]}"
             if tried and (r.solution is not None or r.beyond_fold):
@@ -582,7 +581,8 @@ class _PathWorker:
                 sol = r.solution
             elif r.beyond_fold:
                 sol = Solution.failure(th, sv, Status.BEYOND_FOLD,
-                                       f"no steady solution on the branch from the anchor: {r.reason}; the case "
+                                       f"no steady solution on the branch followed from the anchor along the path "
+                                       f"below (another path may reach another branch): {r.reason}; the case "
                                        f"({paths.case_text(th)}) lies beyond it. Path: {legs}",
                                        time.perf_counter() - t0)
             else:
@@ -611,6 +611,28 @@ class _PathWorker:
                 self.solver._deadline = None
         row.update(elapsed_s=time.perf_counter() - t0, worker=os.getpid())
         return row
+
+
+#: an end within this fraction of its leg from the leg's start, on a path's only leg, lies "at the start"
+END_AT_START = 1e-3
+
+
+def _weak_end(r) -> str:
+    """Why the located end of ``r`` (a :class:`~kinetic_bvp.scenes.incline.paths.Reached` beyond a
+    fold) is a weak statement when its start was an unverified point next to another end, or "":
+    an edge (a change of segments continuation did not pass; in a first full run 9 of the 10 cases
+    whose outcome differed between runs were such), or an end at the start itself, on the path's
+    only leg (the start sat on the other side of a fold from the case: in the 2026-12-24 runs 5 and 7
+    such cases, one of which converged from another start in the other run)."""
+    if r.end is None:
+        return ""
+    if r.end.kind == "edge":
+        return "an edge"
+    if len(r.legs) == 1:
+        _, a, b, *_ = r.legs[0]
+        if abs(r.end.value - a) <= END_AT_START * abs(b - a):
+            return "an end at the start"
+    return ""
 
 
 def case_of(theta) -> dict:

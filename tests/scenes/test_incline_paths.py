@@ -273,3 +273,13 @@ def test_a_junction_under_a_thin_segment_is_passed_closer_to_it():
     assert "through 1 point(s) where a segment appears or vanishes" in r.legs[-1][3]
     passed = float(r.legs[-1][3].split("appears or vanishes: ")[1].rstrip(")"))
     assert 25.768 < math.degrees(passed) < math.degrees(r.end.value) == pytest.approx(25.771811, abs=1e-5)
+
+
+def test_the_family_without_a_vanishing_segment_has_a_bounded_ipopt(monkeypatch):
+    # c0325 again (its family without the chain segment needs IPOPT, 0.7 s): with no time for IPOPT the
+    # vanishing fold is the end, and its message says that it was the budget, not the family, that ran out
+    monkeypatch.setattr(paths, "PAST_IPOPT_S", 0.0)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(30.472, 2.6778, 0.6325, 0.5143, 1.2582))
+    assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is not None, r.reason
+    assert "did not solve within 0 s" in r.reason and "time limit" in r.reason

@@ -701,3 +701,22 @@ def test_a_map_without_its_state_file_says_so_when_resumed(tmp_path):
     (tmp_path / "map_state.json").unlink()
     with pytest.raises(ValueError, match="no readable map_state.json beside it, so its material is unknown"):
         env.existence_map([22.0], [5.0], solver=MapSolver(ok=lambda *a: False), csv_path=p, other_branches=False)
+
+
+def test_an_end_at_an_unverified_start_or_an_edge_is_a_weak_statement():
+    # the runner confirms such ends from the nearest verified solution (stress-run case c0179: a path
+    # from a point just before another case's fold ended 3.7e-6 rad from its start; the case converged
+    # from another start in the run before)
+    import numpy as np
+    from kinetic_bvp.scenes.incline.paths import End, Reached
+    from kinetic_bvp.studies.envelope import _weak_end
+
+    def reached(kind, value, legs):
+        e = End(0, value, kind, np.zeros(7), 1.0, 0.0, 1, (1, 0))
+        return Reached(None, legs=legs, end=e)
+    leg = [(0, 0.47225, 0.38438, "ends", 7, 0.1)]
+    assert _weak_end(reached("fold", 0.4722463, leg)) == "an end at the start"
+    assert _weak_end(reached("fold", 0.4500000, leg)) == ""            # well inside the leg
+    assert _weak_end(reached("edge", 0.4500000, leg)) == "an edge"
+    two = [(4, 1.0, 0.9, "ok", 1, 0.1)] + leg                           # the end on a later leg
+    assert _weak_end(reached("junction", 0.4722463, two)) == ""

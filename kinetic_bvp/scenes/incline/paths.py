@@ -504,8 +504,11 @@ def layer_start(solver, end: End, family, lam: float):
     return stacked_solution(solver, th, labels, f3, p3, False, dict(st))
 
 
-#: IPOPT's wall-time bound in :func:`past_vanishing` when the solve has no deadline of its own
-PAST_IPOPT_S = 10.0
+#: IPOPT's wall-time bound in :func:`past_vanishing` (or the solve's own deadline, if sooner): it
+#: succeeded in 0.7 s (c0325) and 1.8 s (c0135); the 9 cases of the 575-s stress run whose vanishing
+#: fold did not go on (then bounded by the case's deadline only) took a median 15.8 s each, against
+#: 1.9 s for the other beyond_fold cases
+PAST_IPOPT_S = 5.0
 
 
 def past_vanishing(solver, end: End, value: float):
@@ -526,15 +529,21 @@ def past_vanishing(solver, end: End, value: float):
     labels, ifaces = drop_segment(end.segments, list(np.asarray(end.p, float)[1:m]), end.vanishing)
     ws = solver.interfaces.workspace(labels, False)
     start = restack(solver, whole, end.fun.mesh, labels, ifaces, False)
-    # Newton, then IPOPT (case c0325 needs it), under the case's deadline, or PAST_IPOPT_S without
-    # one (the workspace's own deadline is whatever its last user left there)
+    # Newton, then IPOPT (case c0325 needs it), for at most PAST_IPOPT_S and under the case's deadline
+    # (the workspace's own deadline is whatever its last user left there)
     keep = ws.deadline
-    ws.deadline = solver._deadline if solver._deadline is not None else time.perf_counter() + PAST_IPOPT_S
+    budget = time.perf_counter() + PAST_IPOPT_S
+    ws.deadline = budget if solver._deadline is None else min(budget, solver._deadline)
     try:
         f2, p2, st = ws.solve_on_mesh(end.theta, end.fun.mesh, start, np.array([end.p[0]] + list(ifaces)), "auto")
     finally:
         ws.deadline = keep
-    if not st["success"] or stacked_topology(solver, f2, p2, end.theta, False)[0] != tuple(labels):
+    if not st["success"]:
+        if any("WallTime" in a[1] or "time limit" in a[1] for a in st.get("attempts", [])):
+            end.without = (f"the family without it did not solve within {PAST_IPOPT_S:g} s "
+                           f"(attempts: {'; '.join(f'{a[0]} {a[1]}' for a in st['attempts'])})")
+        return None
+    if stacked_topology(solver, f2, p2, end.theta, False)[0] != tuple(labels):
         return None
     return stacked_solution(solver, end.theta, labels, f2, p2, False, dict(st))
 
