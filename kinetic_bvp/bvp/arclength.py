@@ -158,7 +158,11 @@ class _System:
         P = self.P(lam)
         ap, lp = f(w + eps * v, P, psi)
         am, lm = f(w - eps * v, P, psi)
-        return (np.array(ap).ravel() - np.array(am).ravel()) / (2.0 * eps), (float(lp) - float(lm)) / (2.0 * eps)
+        gw, gl = (np.array(ap).ravel() - np.array(am).ravel()) / (2.0 * eps), (float(lp) - float(lm)) / (2.0 * eps)
+        if not (np.all(np.isfinite(gw)) and np.isfinite(gl)):    # w +- eps v left the model's range: AD at w
+            gw, gl = self.sigma_gradient()(w, P, v, psi)
+            return np.array(gw).ravel(), float(np.array(gl).ravel()[0])
+        return gw, gl
 
     def sigma_gradient(self):
         """(w, P, v, psi) -> (d/dw, d/dtheta_k) of psi^T (dg/dw) v (MX, by AD of the symbolic g; built
@@ -270,14 +274,15 @@ class BorderedLU:
         if self._whole is not None:
             return self._whole.solve(r, trans=trans)
         tr = trans == "T"
-        if getattr(self, "_norm", None) is None:    # ||A||_inf (rows of J^T: columns of J, for A^T)
+        norms = self.__dict__.setdefault("_norms", {})
+        if tr not in norms:              # ||A||_inf, or ||A^T||_inf (rows of J^T: columns of J)
             aJ = abs(self.J)
             rows = np.asarray((aJ.T if tr else aJ).sum(axis=1)).ravel() + np.abs(self.c if tr else self.b)
-            self._norm = max(float(np.max(rows)), float(np.sum(np.abs(self.b if tr else self.c))) + abs(self.d))
+            norms[tr] = max(float(np.max(rows)), float(np.sum(np.abs(self.b if tr else self.c))) + abs(self.d))
         x = self._once(r, tr)
         for _ in range(BORDER_REFINEMENTS):
             res = r - self._apply(x, tr)
-            floor = 8.0 * np.finfo(float).eps * (np.max(np.abs(r)) + self._norm * np.max(np.abs(x)))
+            floor = 8.0 * np.finfo(float).eps * (np.max(np.abs(r)) + norms[tr] * np.max(np.abs(x)))
             if not np.all(np.isfinite(res)) or np.max(np.abs(res)) <= floor:
                 break
             x = x + self._once(res, tr)
@@ -494,7 +499,6 @@ def locate_where(ws, fun: MeshFunction, p, theta, k: int, j: int, value: float, 
     topology starts there, this is the junction; if both branches leave it on the same side in
     lambda, the junction is a fold of the whole (non-smooth) curve, which :func:`locate_fold`
     cannot find (dg/dw is regular there)."""
-    import scipy.sparse as sps
     sysm = _System(ws, fun, p, theta, k, 1.0)
     col = sysm.col
     w, lam = sysm.w0.copy(), float(np.asarray(theta, float)[k])

@@ -613,7 +613,7 @@ class _PathWorker:
         return row
 
 
-#: an end within this fraction of its leg from the leg's start, on a path's only leg, lies "at the start"
+#: an end within this fraction of its leg from the start, on the first leg of a path (where it stopped), lies "at the start"
 END_AT_START = 1e-3
 
 
@@ -622,7 +622,7 @@ def _weak_end(r) -> str:
     fold) is a weak statement when its start was an unverified point next to another end, or "":
     an edge (a change of segments continuation did not pass; in a first full run 9 of the 10 cases
     whose outcome differed between runs were such), or an end at the start itself, on the path's
-    only leg (the start sat on the other side of a fold from the case: in the 2026-12-24 runs 5 and 7
+    first leg, where it stopped (the start sat on the other side of a fold from the case: in the 2026-12-24 runs 5 and 7
     such cases, one of which converged from another start in the other run)."""
     if r.end is None:
         return ""

@@ -283,3 +283,22 @@ def test_the_family_without_a_vanishing_segment_has_a_bounded_ipopt(monkeypatch)
     r = paths.reach(a.solver, a, theta_vector(30.472, 2.6778, 0.6325, 0.5143, 1.2582))
     assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is not None, r.reason
     assert "did not solve within 0 s" in r.reason and "time limit" in r.reason
+
+
+def test_a_vanishing_fold_not_passed_for_lack_of_time_is_the_time_limit_not_an_end(monkeypatch):
+    # c0325 again: if the case's deadline passes while the family without the segment is being solved,
+    # the fold is not reported as the end of the branch
+    import time
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+
+    def out_of_time(solver, end, value):
+        solver._deadline = time.perf_counter() - 1.0
+        return None
+    monkeypatch.setattr(paths, "past_vanishing", out_of_time)
+    try:
+        r = paths.reach(a.solver, a, theta_vector(30.472, 2.6778, 0.6325, 0.5143, 1.2582),
+                        deadline=time.perf_counter() + 60.0)
+    finally:
+        a.solver._deadline = None
+    assert r.timed_out and not r.beyond_fold and r.solution is None, r.reason
+    assert "time limit" in r.legs[-1][3]

@@ -360,16 +360,19 @@ def arclength_end(solver, state, th, k: int, value: float) -> End | None:
     if b.status != "fold" or not b.folds:
         return None
     j = b.folds[0]
-    if not (j.converged and np.isfinite(j.lam) and (j.lam - lam0) * direction > 0 and (value - j.lam) * direction >= 0):
-        return None
-    if stacked_topology(solver, j.fun, j.p, _leg_theta(th, k, float(j.lam)), pin)[0] != labels:
-        return None
 
     def locate(f, q, t):
         try:
             return al.locate_fold(ws, f, q, t, k, max_iter=FOLD_ITERATIONS)
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             return None
+    if not j.converged and len(b.points) >= 2:      # follow_branch's own location has 20 iterations
+        q = min(b.points[-2:], key=lambda pt: abs(pt.t_lam))
+        j = locate(q.fun, q.p, _leg_theta(th, k, float(q.lam))) or j
+    if not (j.converged and np.isfinite(j.lam) and (j.lam - lam0) * direction > 0 and (value - j.lam) * direction >= 0):
+        return None
+    if stacked_topology(solver, j.fun, j.p, _leg_theta(th, k, float(j.lam)), pin)[0] != labels:
+        return None
     j, n_int, change = _accurate(solver, ws, locate, j, th, k, info.get("x_scale"))
     if j is None:
         return None
@@ -646,6 +649,10 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             past = past_vanishing(solver, end, value)
             if past is not None:       # the segment vanishes at the fold and the family without it goes on
                 _walk_on(solver, leg, end, past, value, verify, _depth, "a segment vanishes at a fold of its family")
+                break
+            if solver._deadline is not None and time.perf_counter() > solver._deadline:
+                # the case's time limit, not the family, stopped it: not an end
+                leg.reached, leg.status = here, "time limit (solving the family without a vanishing segment)"
                 break
         if end is not None:
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
