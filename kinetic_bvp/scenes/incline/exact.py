@@ -477,7 +477,8 @@ def stacked_solution(solver, theta, labels, fun, p, pin: bool, st: dict):
 STEP_ITERATIONS = 10
 
 
-def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096, verify: bool = True):
+def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096, verify: bool = True,
+                   retry_remedies: bool = False):
     """Follow an exact-interface solution from sol.theta to theta_to in the exact model itself
     (the stacked problem of its segments; natural-parameter continuation with the tangent
     predictor, Newton corrector and mesh refit of :meth:`continuation`).  After each step the
@@ -485,7 +486,11 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     changed topology is solved at that point from the current solution (a layer appearing or
     vanishing on the way).  Returns (Solution or None, PathResult): None where the path
     stopped, e.g. at a fold of the family (the step fell below ``min_step``).  ``verify``: False
-    returns the solution at theta_to unverified (not finalized: a waypoint of a longer path)."""
+    returns the solution at theta_to unverified (not finalized: a waypoint of a longer path).
+    ``retry_remedies``: a failed remedy of a step (a segment dropped, a pinned weight leaving
+    [0, 1]) is tried again at the shorter steps from the same point (off: not, which saves the
+    retries that fail; the finest walk of a leg turns it on, paths.walk_leg: stress-run case c0483
+    reaches its vanishing fold only with the retries)."""
     from .solver import incline_path
     nm = solver.numerics
     path = incline_path(sol.theta, theta_to)
@@ -515,7 +520,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
             (a segment dropped, a pinned base's weight leaving [0, 1]); one that failed from this
             point is not tried again at a shorter step (the stress run: 303 of 322 such retries
             failed), the step is halved instead."""
-            if why is not None and why in tried["failed"]:
+            if why is not None and why in tried["failed"] and not retry_remedies:
                 return f2, p2, dict(st, success=False, status=st["status"] + f" (not retried: {why[0]})")
             if tried["whole"] is None:
                 tried["whole"] = topo(fun, p, path(s0), pin)[1]

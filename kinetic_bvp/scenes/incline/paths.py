@@ -607,7 +607,7 @@ class Leg:
         return (self.k, self.start, self.value, self.status, self.steps, self.seconds)
 
 
-def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int = 0) -> Leg:
+def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int = 0, _retry: bool = False) -> Leg:
     """Continue ``sol`` to theta[k] = value (:meth:`continue_exact`, a short walk first, see
     :data:`MIN_STEPS`); where it stops, locate the end ahead (:func:`locate_end`).  ``verify``:
     False leaves the leg's end unverified (a waypoint)."""
@@ -618,7 +618,8 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
     target = _leg_theta(sol.theta, k, value)
     here = sol
     for ms in MIN_STEPS:
-        new, walk = solver.continue_exact(here, target, min_step=ms, verify=verify)
+        new, walk = solver.continue_exact(here, target, min_step=ms, verify=verify,
+                                          retry_remedies=_retry or ms == MIN_STEPS[-1])
         leg.steps += walk.steps
         if new is not None:
             leg.solution, leg.status = new, walk.status
@@ -658,6 +659,15 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
             break
         leg.reached, leg.status = here, walk.status
+    if (leg.solution is None and leg.end is None and not _retry and not leg.status.startswith("time limit")
+            and not (solver._deadline is not None and time.perf_counter() > solver._deadline)):
+        # stopped with nothing located: the leg once more with every failed remedy retried at the
+        # shorter steps (its walks skip those retries to save time; stress-run case c0483 reaches
+        # its vanishing fold only with them)
+        again = walk_leg(solver, sol, k, value, verify, _depth, _retry=True)
+        again.steps += leg.steps
+        if again.solution is not None or again.end is not None:
+            leg = again
     leg.seconds = time.perf_counter() - t0
     return leg
 
