@@ -553,9 +553,11 @@ class _PathWorker:
             deadline = t0 + float(self.numerics_kw.get("time_limit_s", 60.0))
             sv._deadline = deadline          # kept inside the legs' walks too (reset in the finally below)
             tried = []
-            for k in self._starts(v):
+            order = self._starts(v)
+            for i, k in enumerate(order):
                 start_sol, start = self.done[k][2], f"path from {self.done[k][1]}"
-                r = paths.reach(sv, start_sol, th, deadline=deadline)
+                # a leg that stops unlocated is walked a second time only from the last start (the anchor)
+                r = paths.reach(sv, start_sol, th, deadline=deadline, second_pass=i == len(order) - 1)
                 if r.solution is not None or r.beyond_fold or r.timed_out:
                     break
                 tried.append(f"from {self.done[k][1]}: {r.reason}")

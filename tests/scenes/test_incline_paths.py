@@ -302,3 +302,13 @@ def test_a_vanishing_fold_not_passed_for_lack_of_time_is_the_time_limit_not_an_e
         a.solver._deadline = None
     assert r.timed_out and not r.beyond_fold and r.solution is None, r.reason
     assert "time limit" in r.legs[-1][3]
+
+
+def test_a_leg_that_stops_unlocated_is_walked_again_with_the_remedies_retried():
+    # stress-run case c0483: the pinned family chain | collisional loses its chain base segment (4e-5 of
+    # the depth) near 24.04 deg; walks that skip retrying a failed drop at shorter steps stop there with
+    # nothing located; the leg walked again with the retries ends at that vanishing fold
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(32.8765, 1.1407, 0.6484, 0.9506, 0.948))
+    assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is not None, r.reason
+    assert math.degrees(r.end.value) == pytest.approx(24.041164, abs=1e-5)

@@ -607,10 +607,13 @@ class Leg:
         return (self.k, self.start, self.value, self.status, self.steps, self.seconds)
 
 
-def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int = 0, _retry: bool = False) -> Leg:
+def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int = 0, _retry: bool = False,
+             second_pass: bool = True) -> Leg:
     """Continue ``sol`` to theta[k] = value (:meth:`continue_exact`, a short walk first, see
     :data:`MIN_STEPS`); where it stops, locate the end ahead (:func:`locate_end`).  ``verify``:
-    False leaves the leg's end unverified (a waypoint)."""
+    False leaves the leg's end unverified (a waypoint).  ``second_pass``: a leg that stops with
+    nothing located is walked once more with every failed remedy retried (the stress runner keeps
+    that for its last start, the anchor)."""
     from .exact import stacked_solution
     from .solver import incline_path
     t0 = time.perf_counter()
@@ -659,7 +662,8 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
             break
         leg.reached, leg.status = here, walk.status
-    if (leg.solution is None and leg.end is None and not _retry and not leg.status.startswith("time limit")
+    if (second_pass and leg.solution is None and leg.end is None and not _retry
+            and not leg.status.startswith("time limit")
             and not (solver._deadline is not None and time.perf_counter() > solver._deadline)):
         # stopped with nothing located: the leg once more with every failed remedy retried at the
         # shorter steps (its walks skip those retries to save time; stress-run case c0483 reaches
@@ -686,7 +690,7 @@ def _walk_on(solver, leg: Leg, end: End, past, value: float, verify: bool, depth
                   f"{', '.join(f'{e.value:.8g}' for e in leg.through)})")
 
 
-def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
+def reach(solver, sol, theta_to, deadline: float | None = None, second_pass: bool = True) -> Reached:
     """Continue the exact-interface solution ``sol`` to ``theta_to`` along :func:`plan`'s legs.
     Returns :class:`Reached`: the verified solution at theta_to, or the located end of the
     branch on the leg where it stopped, or (neither) the reason the path failed."""
@@ -702,7 +706,7 @@ def reach(solver, sol, theta_to, deadline: float | None = None) -> Reached:
             out.reason = f"the time limit stopped the path before its leg in {mdl.PARAMETER_NAMES[k]}"
             return out
         final = i == len(legs) - 1
-        leg = walk_leg(solver, sol, k, value, verify=final)       # the waypoints are not verified
+        leg = walk_leg(solver, sol, k, value, verify=final, second_pass=second_pass)   # waypoints: not verified
         out.legs.append(leg.row())
         if leg.end is not None:
             out.end, out.near_end = leg.end, leg.near_end
