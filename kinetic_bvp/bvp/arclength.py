@@ -147,7 +147,8 @@ class _System:
         key = (self.k, id(jac))
         if key not in funs:
             wm, Pm, pm = ca.MX.sym("w", col.n_w), ca.MX.sym("P", col.n_par), ca.MX.sym("psi", col.n_w)
-            funs.clear()
+            for old in [q for q in funs if q[1] != id(jac)]:     # built on an earlier numeric Jacobian
+                del funs[old]
             funs[key] = (jac, ca.Function("adjoint_rows", [wm, Pm, pm],
                                           [ca.mtimes(jac(wm, Pm)[0].T, pm), ca.dot(dth(wm, Pm)[:, self.k], pm)]))
         f = funs[key][1]

@@ -213,6 +213,15 @@ def _layer_tangent(solver, labels, fun, p, theta, k: int) -> tuple:
 FOLD_ITERATIONS = 25
 
 
+def _fold_at(ws, fun, p, th, k: int):
+    """The smooth fold in theta[k] near (fun, p) (:func:`~kinetic_bvp.bvp.arclength.locate_fold` with
+    :data:`FOLD_ITERATIONS`), or None where its linear algebra fails."""
+    try:
+        return al.locate_fold(ws, fun, p, th, k, max_iter=FOLD_ITERATIONS)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        return None
+
+
 def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True) -> End | None:
     """The end of the branch through ``state`` = (fun, p, info) at ``th`` in the direction of
     theta[k] = ``value``, if one lies ahead, before ``value``: the junction where a pinned base's
@@ -234,10 +243,7 @@ def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True)
     def locate(kind, fun, p, th):
         if kind == "junction":
             return al.locate_where(ws, fun, p, th, k, m, 0.0)
-        try:
-            return al.locate_fold(ws, fun, p, th, k, max_iter=FOLD_ITERATIONS)
-        except (RuntimeError, ValueError, np.linalg.LinAlgError):
-            return None
+        return _fold_at(ws, fun, p, th, k)
 
     kind = None
     if pin:
@@ -362,10 +368,7 @@ def arclength_end(solver, state, th, k: int, value: float) -> End | None:
     j = b.folds[0]
 
     def locate(f, q, t):
-        try:
-            return al.locate_fold(ws, f, q, t, k, max_iter=FOLD_ITERATIONS)
-        except (RuntimeError, ValueError, np.linalg.LinAlgError):
-            return None
+        return _fold_at(ws, f, q, t, k)
     if not j.converged and len(b.points) >= 2:      # follow_branch's own location has 20 iterations
         q = min(b.points[-2:], key=lambda pt: abs(pt.t_lam))
         j = locate(q.fun, q.p, _leg_theta(th, k, float(q.lam))) or j
