@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .fastcall import buffered
 from .mesh import MeshFunction
 
 #: collocation -> {k: the fold test function's gradient} (:meth:`_System.sigma_gradient`)
@@ -116,16 +117,19 @@ class _System:
         return self.col.parameters(th, self.h, self.xs, self.ps)
 
     def jac(self, w, lam):
-        """(J as scipy CSC, g, dg/dlambda) at (w, lambda)."""
-        import scipy.sparse as sps
+        """(J as scipy CSC, g, dg/dlambda) at (w, lambda) (the numeric, compiled functions called
+        through their buffers, :mod:`~kinetic_bvp.bvp.fastcall`)."""
         P = self.P(lam)
         _, jac, dth = self.col.numeric()
-        J, g = jac(w, P)
-        J = ca.DM(J)
-        colind, row = J.sparsity().get_ccs()
-        Js = sps.csc_matrix((np.array(J.nonzeros()), np.array(row), np.array(colind)), shape=J.shape)
-        gl = np.array(dth(w, P)[:, self.k]).ravel()
-        return Js, np.array(g).ravel(), gl
+        J, g = buffered(jac)(w, P)
+        D = buffered(dth)(w, P)[0]
+        gl = (D[:, self.k].toarray().ravel() if hasattr(D, "toarray")
+              else np.asarray(D).reshape(dth.size_out(0), order="F")[:, self.k])
+        return J, g, gl
+
+    def residual(self, w, lam) -> np.ndarray:
+        """g at (w, lambda)."""
+        return buffered(self.col.numeric()[0])(w, self.P(lam))[0]
 
     def decode(self, w):
         return self.col.decode(w, self.mesh, self.xs, self.ps)
@@ -157,9 +161,10 @@ class _System:
             return np.zeros(len(w)), 0.0
         eps = SIGMA_DIFFERENCE_STEP * max(1.0, float(np.max(np.abs(w)))) / vmax
         P = self.P(lam)
-        ap, lp = f(w + eps * v, P, psi)
-        am, lm = f(w - eps * v, P, psi)
-        gw, gl = (np.array(ap).ravel() - np.array(am).ravel()) / (2.0 * eps), (float(lp) - float(lm)) / (2.0 * eps)
+        fb = buffered(f)
+        ap, lp = fb(w + eps * v, P, psi)
+        am, lm = fb(w - eps * v, P, psi)
+        gw, gl = (ap - am) / (2.0 * eps), (float(lp[0]) - float(lm[0])) / (2.0 * eps)
         if not (np.all(np.isfinite(gw)) and np.isfinite(gl)):    # w +- eps v left the model's range: AD at w
             gw, gl = self.sigma_gradient()(w, P, v, psi)
             return np.array(gw).ravel(), float(np.array(gl).ravel()[0])
@@ -319,7 +324,7 @@ def _correct(sysm: _System, w, lam, t, z_pred, tol: float, max_iter: int):
             return w, lam, it, False
         w, lam = w + dz[:-1], lam + dz[-1] * sysm.lam_scale
         if np.max(np.abs(dz)) <= tol * max(1.0, np.max(np.abs(z))) and np.max(np.abs(g)) <= 1e3 * tol:
-            _, g2, _ = sysm.jac(w, lam)
+            g2 = sysm.residual(w, lam)
             if np.all(np.isfinite(g2)) and np.max(np.abs(g2)) <= tol:
                 return w, lam, it, True
     return w, lam, max_iter, False
@@ -466,7 +471,7 @@ def locate_fold(ws, fun: MeshFunction, p, theta, k: int, tol: float = 1e-10, max
         # (a fold where a segment of a piecewise problem vanishes is not a regular fold of one system)
         stalled = res <= tol and abs(sigma) <= tol and abs(dz[-1]) <= 1e-8 * max(1.0, abs(lam))
         if small or stalled:
-            _, g2, _ = sysm.jac(w, lam)
+            g2 = sysm.residual(w, lam)
             f, pp = sysm.decode(w)
             return Fold(lam, f, pp, it, float(np.max(np.abs(g2))), float(sigma), c, True,
                         f"fold located in {it} Newton steps" + ("" if small else " (stalled at round-off)"))
@@ -519,7 +524,7 @@ def locate_where(ws, fun: MeshFunction, p, theta, k: int, j: int, value: float, 
             break
         w, lam = w + dz[:-1], lam + dz[-1]
         if np.max(np.abs(dz[:-1])) <= tol * max(1.0, np.max(np.abs(w))) and abs(dz[-1]) <= tol * max(1.0, abs(lam)):
-            _, g2, _ = sysm.jac(w, lam)
+            g2 = sysm.residual(w, lam)
             f, pp = sysm.decode(w)
             return Junction(lam, f, pp, it, float(np.max(np.abs(g2))), True, f"located in {it} Newton steps")
     f, pp = sysm.decode(w)

@@ -29,6 +29,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from .fastcall import buffered
 from .mesh import MeshFunction, mesh_nodes
 from .problem import BVP
 
@@ -370,9 +371,12 @@ class Collocation:
             if getattr(self, "_implicit", (None,))[0] is not jac:
                 wm, Pm, rm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par), ca.MX.sym("r", self.n_g)
                 self._implicit = (jac, ca.Function("implicit", [wm, Pm, rm], [-ca.solve(jac(wm, Pm)[0], rm, "csparse")]))
-            try:
-                rhs = np.asarray(dth(w, P).full()) @ dP[:nt]
-                return np.array(self._implicit[1](w, P, rhs)).ravel()
+            try:         # through the functions' buffers (fastcall: no DM conversions)
+                D = buffered(dth)(w, P)[0]
+                if not hasattr(D, "toarray"):        # dense (n_theta = 1 comes back 1-D)
+                    D = np.asarray(D).reshape(dth.size_out(0), order="F")
+                rhs = D @ dP[:nt]
+                return buffered(self._implicit[1])(w, P, rhs)[0]
             except RuntimeError:
                 return np.full(self.n_w, np.nan)
         if getattr(self, "_tangent", (None,))[0] is not jac:

@@ -532,6 +532,31 @@ class _PathWorker:
             order.append(0)                    # the anchor
         return order
 
+    def _reach(self, sv, th, v, deadline: float):
+        """:func:`paths.reach` the case ``th`` from the starts in turn (:meth:`_starts`) until one
+        converges, ends beyond a located end, or the case's ``deadline`` passes.  A start before the
+        last has :data:`START_SHARE` of the time left, so a long walk from a nearer start does not
+        starve the anchor's path (stress-run case c0225: 24-30 s on a path from c0295, whose leg in
+        e stopped unlocated); a leg that stops unlocated is walked a second time only from the last
+        start.  Returns (Reached, index of its start in ``done``, [why each earlier path failed])."""
+        from ..scenes.incline import paths
+        tried = []
+        order = self._starts(v)
+        for i, k in enumerate(order):
+            last = i == len(order) - 1
+            now = time.perf_counter()
+            mine = deadline if last else min(deadline, now + START_SHARE * (deadline - now))
+            sv._deadline = mine               # kept inside the legs' walks too
+            try:
+                r = paths.reach(sv, self.done[k][2], th, deadline=mine, second_pass=last)
+            finally:
+                sv._deadline = deadline
+            if r.solution is not None or r.beyond_fold or (r.timed_out and (last or time.perf_counter() > deadline)):
+                break
+            tried.append(f"from {self.done[k][1]}: {r.reason}"
+                         + (f" (its share of the time limit, {mine - now:.3g} s)" if r.timed_out else ""))
+        return r, k, tried
+
     def __call__(self, case: dict) -> dict:
         from ..scenes.incline import paths
         from ..scenes.incline.solution import Solution
@@ -552,15 +577,8 @@ class _PathWorker:
             v = case_vector(case)
             deadline = t0 + float(self.numerics_kw.get("time_limit_s", 60.0))
             sv._deadline = deadline          # kept inside the legs' walks too (reset in the finally below)
-            tried = []
-            order = self._starts(v)
-            for i, k in enumerate(order):
-                start_sol, start = self.done[k][2], f"path from {self.done[k][1]}"
-                # a leg that stops unlocated is walked a second time only from the last start (the anchor)
-                r = paths.reach(sv, start_sol, th, deadline=deadline, second_pass=i == len(order) - 1)
-                if r.solution is not None or r.beyond_fold or r.timed_out:
-                    break
-                tried.append(f"from {self.done[k][1]}: {r.reason}")
+            r, k, tried = self._reach(sv, th, v, deadline)
+            start_sol, start = self.done[k][2], f"path from {self.done[k][1]}"
             if (r.beyond_fold and _weak_end(r) and not getattr(start_sol, "converged", False)
                     and time.perf_counter() < deadline):
                 # an end reached from an unverified point next to another end, where it is an edge or
@@ -614,6 +632,9 @@ class _PathWorker:
         row.update(elapsed_s=time.perf_counter() - t0, worker=os.getpid())
         return row
 
+
+#: the share of the time left to a case that a path from a start before the last (the anchor) may use
+START_SHARE = 0.5
 
 #: an end within this fraction of its leg from the start, on the first leg of a path (where it stopped), lies "at the start"
 END_AT_START = 1e-3

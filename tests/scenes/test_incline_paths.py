@@ -213,6 +213,21 @@ def test_a_branch_whose_depth_diverges_ends_there():
     assert r.near_end.theta[P.inclination_rad] < r.end.value        # where the walk stopped: before it
 
 
+@pytest.mark.slow
+@pytest.mark.stress
+def test_a_fold_of_the_coarse_path_meshes_does_not_hide_a_divergence():
+    # stress-run case c0046: the walk up in inclination stops at 21.288 deg (H/d 677), where its
+    # meshes (refitted only at path_defect_factor x defect_tol) fold: at H/d 794 on 50 intervals,
+    # no fold on 200 up to H/d 10,000.  depth_divergence approaches lambda* on meshes fitted to
+    # defect_tol, and from where a walk stopped short when an estimate overshot (before: no end
+    # located, continuation_failed)
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    r = paths.reach(a.solver, a, theta_vector(29.6355, 9.9367, 0.7294, 0.9604, 0.52508))
+    assert r.beyond_fold and r.end.kind == "divergence", r.reason
+    assert math.degrees(r.end.value) == pytest.approx(21.340, abs=1e-3)
+    assert r.end.H > 1e4 and 0.9 < r.end.exponent < 1.2
+
+
 def test_a_junction_whose_layer_family_needs_full_newton_steps_is_located():
     # stress-run case c0304 (e 0.510, c 0.595, psi 0.732, hold-up 3.88): the pinned base's weight
     # reaches 0 at 26.536 deg; the family with a collisional base layer of 0 there solves with full
@@ -261,6 +276,8 @@ def test_a_branch_rising_almost_vertically_is_followed_by_arclength_to_its_fold(
     assert r.end.segments == (1, 0) and r.end.change_on_halving < 1e-8 and r.end.H > 43.0
 
 
+@pytest.mark.slow
+@pytest.mark.stress
 def test_a_junction_under_a_thin_segment_is_passed_closer_to_it():
     # stress-run case c0285 (33.4 deg, hold-up 93.6, e 0.690, c 0.739, psi 1.441): the pinned base's
     # weight reaches 0 at 25.769 deg under a dense segment of 0.0013 of the depth; a collisional layer
@@ -312,3 +329,82 @@ def test_a_leg_that_stops_unlocated_is_walked_again_with_the_remedies_retried():
     r = paths.reach(a.solver, a, theta_vector(32.8765, 1.1407, 0.6484, 0.9506, 0.948))
     assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is not None, r.reason
     assert math.degrees(r.end.value) == pytest.approx(24.041164, abs=1e-5)
+
+
+@pytest.mark.parametrize("skipped", [0, 2])
+def test_the_second_pass_runs_only_where_the_first_skipped_a_retry(monkeypatch, skipped):
+    # the second pass is the same walks with the failed remedies retried: where the memo skipped
+    # none (remedies_skipped 0) it would repeat the first pass step for step, so it is not run (the
+    # 611-s stress run spent much of its 160 extra seconds on such repeats); where it skipped some,
+    # every walk of the leg runs again with retry_remedies on
+    from types import SimpleNamespace
+    from kinetic_bvp.scenes.incline import exact
+    calls = []
+
+    def fake_continue(here, target, min_step, verify, retry_remedies):
+        calls.append(retry_remedies)
+        return None, SimpleNamespace(steps=3, reached=0.5, status="step too small", remedies_skipped=skipped,
+                                     state=(None, None, {"labels": (1,), "pin": False}))
+    th = theta_vector(25.0, 10.0, *MAT)
+    monkeypatch.setattr(exact, "stacked_solution", lambda solver, theta, *a: SimpleNamespace(theta=np.asarray(theta)))
+    for name in ("locate_end", "depth_divergence", "arclength_end"):
+        monkeypatch.setattr(paths, name, lambda *a, **k: None)
+    solver = SimpleNamespace(continue_exact=fake_continue, _deadline=None)
+    leg = paths.walk_leg(solver, SimpleNamespace(theta=th, H=10.0), P.inclination_rad, math.radians(26.0))
+    n = len(paths.MIN_STEPS)
+    first = [False] * (n - 1) + [True]                  # the finest walk of a pass retries already
+    assert calls == (first + [True] * n if skipped else first)
+    assert leg.solution is None and leg.end is None and leg.status == "step too small"
+    assert leg.skipped == n * skipped
+
+
+@pytest.mark.parametrize("shape", ["divergence", "fold"])
+def test_a_depth_that_runs_into_a_fold_is_not_called_a_divergence(monkeypatch, shape):
+    # depth_divergence fits D = H / (dH/dlambda) linearly: a divergence H = C (lambda* - lambda)^-1
+    # gives a = 1 and lambda*; near a fold (H = H_f - K (lambda_f - lambda)^1/2, the upper side) D
+    # vanishes like a square root, the fit's a tends to 0 and the approach walks stop short of the
+    # fold (which continue_exact cannot pass): taking the points reached, the estimates converge on
+    # lambda_f with a ~ 1e-6, which is a fold's signature (DIVERGENCE_MIN_EXPONENT), left to
+    # arclength_end.  A fake branch, so only the fit and its guards are under test
+    from types import SimpleNamespace
+    from kinetic_bvp.bvp import continuation
+    from kinetic_bvp.scenes.incline import exact
+    lam_end = 0.40                                   # lambda* or lambda_f
+
+    def depth(lam):
+        if shape == "divergence":
+            return 0.5 / (lam_end - lam)
+        return 2000.0 - 1.0e4 * math.sqrt(lam_end - lam)
+
+    def slope(lam):
+        return 0.5 / (lam_end - lam) ** 2 if shape == "divergence" else 0.5e4 / math.sqrt(lam_end - lam)
+
+    def sol_at(theta):
+        H = depth(theta[0])
+        return SimpleNamespace(theta=np.asarray(theta, float), H=H,
+                               stats={"stacked": SimpleNamespace(labels=(0, 2, 0), pinned=False, fun=SimpleNamespace(N=50),
+                                                                 p=np.array([H]))})
+
+    def fake_continue(cur, target, verify=True, path_factor=None):
+        lam0, lam1 = float(cur.theta[0]), float(target[0])
+        if lam1 < lam_end - 1e-9 or shape == "divergence" and lam1 < lam_end:
+            return sol_at(target), SimpleNamespace(steps=5, reached=1.0)
+        stop = lam_end - (lam1 - lam0) / 4096        # stopped short of the end, by its finest step
+        if stop <= lam0:
+            return None, SimpleNamespace(steps=1, reached=0.0, state=None)
+        s = (stop - lam0) / (lam1 - lam0)
+        return None, SimpleNamespace(steps=5, reached=s, state=(None, np.array([depth(stop)]),
+                                                               {"labels": (0, 2, 0), "pin": False}))
+    monkeypatch.setattr(continuation, "tangent_predictor",
+                        lambda ws, fun, p, th0, th1: (None, np.array([depth(th0[0]) + slope(th0[0]) * (th1[0] - th0[0])])))
+    monkeypatch.setattr(exact, "stacked_solution", lambda solver, theta, *a: sol_at(theta))
+    solver = SimpleNamespace(continue_exact=fake_continue, interfaces=SimpleNamespace(workspace=lambda *a: None))
+    th = theta_vector(22.0, 10.0, *MAT)
+    th[P.inclination_rad] = lam_end - 1e-4 if shape == "divergence" else lam_end - 1e-3
+    state = (None, np.array([depth(th[0])]), {"labels": (0, 2, 0), "pin": False})
+    end = paths.depth_divergence(solver, state, th, P.inclination_rad, 0.5, H_start=1.0)
+    if shape == "divergence":
+        assert end is not None and end.kind == "divergence"
+        assert end.value == pytest.approx(lam_end, abs=1e-6) and end.exponent == pytest.approx(1.0, abs=1e-3)
+    else:
+        assert end is None

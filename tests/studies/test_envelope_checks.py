@@ -720,3 +720,37 @@ def test_an_end_at_an_unverified_start_or_an_edge_is_a_weak_statement():
     assert _weak_end(reached("edge", 0.4500000, leg)) == "an edge"
     two = [(4, 1.0, 0.9, "ok", 1, 0.1)] + leg                           # the end on a later leg
     assert _weak_end(reached("junction", 0.4722463, two)) == ""
+
+
+def test_a_start_before_the_anchor_has_a_share_of_the_time_left(monkeypatch):
+    # stress-run case c0225: the path from a nearer start walked 24-30 s of the 30-s limit and the
+    # anchor's path (3 s in another run) got nothing; a start before the last now has START_SHARE of
+    # the time left, its time limit is not the case's, and the anchor's path gets the rest; a leg
+    # that stops unlocated is walked twice only from the last start
+    import time
+    from kinetic_bvp.scenes.incline import paths
+    from kinetic_bvp.scenes.incline.paths import Reached
+    seen = []
+
+    def fake_reach(sv, sol, th, deadline=None, second_pass=True):
+        seen.append((sol.name, deadline - time.perf_counter(), sv._deadline == deadline, second_pass))
+        if sol.name == "near":
+            return Reached(None, reason="the time limit stopped the leg", timed_out=True)
+        return Reached(types.SimpleNamespace(name="solved"), reason="")
+    monkeypatch.setattr(paths, "reach", fake_reach)
+    pw = env._PathWorker({}, {}, 0.0, 10)
+    anchor, near = (types.SimpleNamespace(name=n, converged=True) for n in ("anchor", "near"))
+    pw.done = [(np.zeros(5), "anchor", anchor), (np.ones(5), "c0295", near)]
+    sv = types.SimpleNamespace(_deadline=None)
+    deadline = time.perf_counter() + 30.0
+    r, k, tried = pw._reach(sv, None, np.ones(5), deadline)
+    assert [s[0] for s in seen] == ["near", "anchor"] and r.solution.name == "solved" and k == 0
+    (_, left_near, same_near, twice_near), (_, left_anchor, same_anchor, twice_anchor) = seen
+    assert left_near == pytest.approx(env.START_SHARE * 30.0, abs=0.5) and left_anchor == pytest.approx(30.0, abs=0.5)
+    assert same_near and same_anchor and sv._deadline == deadline      # the walks see the same limit
+    assert (twice_near, twice_anchor) == (False, True)
+    assert len(tried) == 1 and "its share of the time limit" in tried[0]
+    # the case's own limit passed: the next start is not tried
+    seen.clear()
+    r, k, tried = pw._reach(sv, None, np.ones(5), time.perf_counter() - 1.0)
+    assert [s[0] for s in seen] == ["near"] and r.timed_out and r.solution is None

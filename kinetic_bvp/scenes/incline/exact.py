@@ -478,7 +478,7 @@ STEP_ITERATIONS = 10
 
 
 def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096, verify: bool = True,
-                   retry_remedies: bool = False):
+                   retry_remedies: bool = False, path_factor: float | None = None):
     """Follow an exact-interface solution from sol.theta to theta_to in the exact model itself
     (the stacked problem of its segments; natural-parameter continuation with the tangent
     predictor, Newton corrector and mesh refit of :meth:`continuation`).  After each step the
@@ -490,7 +490,10 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
     ``retry_remedies``: a failed remedy of a step (a segment dropped, a pinned weight leaving
     [0, 1]) is tried again at the shorter steps from the same point (off: not, which saves the
     retries that fail; the finest walk of a leg turns it on, paths.walk_leg: stress-run case c0483
-    reaches its vanishing fold only with the retries)."""
+    reaches its vanishing fold only with the retries).  ``path_factor``: the meshes of the steps
+    are refitted where their defect exceeds path_factor * numerics.defect_tol (default
+    numerics.path_defect_factor; the start's mesh too when given: a walk where the coarse path
+    meshes fold where the resolved branch does not, :func:`~kinetic_bvp.scenes.incline.paths.depth_divergence`)."""
     from .solver import incline_path
     nm = solver.numerics
     path = incline_path(sol.theta, theta_to)
@@ -501,7 +504,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
         labels, ifaces, whole, ends = stacked_topology(solver, fun, p, theta, pin)
         return (labels, ifaces), whole, ends
 
-    tried = {"state": None}       # the remedies of failed steps tried from the current point (step)
+    tried = {"state": None, "skipped": 0}  # the remedies of failed steps tried from the current point (step)
 
     def step(state, s0, s1, ds):
         fun, p, info = state
@@ -521,6 +524,7 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
             point is not tried again at a shorter step (the stress run: 303 of 322 such retries
             failed), the step is halved instead."""
             if why is not None and why in tried["failed"] and not retry_remedies:
+                tried["skipped"] += 1
                 return f2, p2, dict(st, success=False, status=st["status"] + f" (not retried: {why[0]})")
             if tried["whole"] is None:
                 tried["whole"] = topo(fun, p, path(s0), pin)[1]
@@ -572,14 +576,22 @@ def continue_exact(solver, sol, theta_to, max_steps: int = 200, min_step: float 
             f2, p2, st = ws.solve_on_mesh(th, mesh, frm, pf, method="newton", max_iter=STEP_ITERATIONS,
                                           line_search=False)
             return f2, p2, dict(st, labels=info["labels"], pin=info["pin"])
+        factor = nm.path_defect_factor if path_factor is None else path_factor
         return refit(state, lambda f, pp, inf: relative_defect(f, lambda X: ws.rhs(X, pp, th), inf["x_scale"])[0],
-                     newton, nm.path_defect_factor * nm.defect_tol if s < 1.0 - 1e-12 else nm.defect_tol,
+                     newton, factor * nm.defect_tol if s < 1.0 - 1e-12 else nm.defect_tol,
                      nm.degree + 1, (1, 2), nm.max_intervals)
 
-    walk = follow(path, (fun0, np.asarray(p0, float), {"labels": tuple(labels), "pin": pin0}), step,
+    first = (fun0, np.asarray(p0, float), {"labels": tuple(labels), "pin": pin0})
+    if path_factor is not None:              # the start's mesh fitted first (its NLP's variable scales)
+        ws0 = solver.interfaces.workspace(tuple(labels), pin0)
+        col0 = ws0.collocation(fun0.N)
+        xs0 = col0.scales(col0.start_values(fun0, fun0.mesh), first[1], ws0.policy.scale_floor)[0]
+        first = adapt((fun0, first[1], dict(first[2], x_scale=xs0)), 0.0)
+    walk = follow(path, first, step,
                   StepControl(first=1.0, grow=1.6, easy_iterations=6, min_step=min_step, max_steps=max_steps,
                               hold_after_rejection=True),
                   after_step=adapt, deadline=solver._deadline)
+    walk.remedies_skipped = tried["skipped"]     # retries the memo saved (walk_leg's second pass needs them)
     if not walk.ok:
         return None, walk
     fun, p, st = walk.state

@@ -387,6 +387,11 @@ def arclength_end(solver, state, th, k: int, value: float) -> End | None:
 #: divergence of the depth (:func:`depth_divergence`)
 DIVERGENCE_GROWTH = 10.0
 
+#: the smallest exponent a of a divergence H ~ |lambda* - lambda|^-a (:func:`depth_divergence`): near a
+#: fold D = H / (dH/dlambda) vanishes like (lambda_f - lambda)^1/2 and the linear fit of D gives a -> 0
+#: (left to :func:`arclength_end`); the stress run's divergences have a = 0.89-1.12
+DIVERGENCE_MIN_EXPONENT = 0.25
+
 
 def depth_divergence(solver, state, th, k: int, value: float, H_start: float, max_approaches: int = 12,
                      rtol: float = 1e-6) -> End | None:
@@ -404,9 +409,13 @@ def depth_divergence(solver, state, th, k: int, value: float, H_start: float, ma
     :class:`End` of kind "divergence" (``change_on_halving``: lambda*'s last change; ``H``: the
     largest depth reached), or None: H grew less than DIVERGENCE_GROWTH times over the leg, does not
     grow ahead, a walk failed before the estimates converged, or lambda* lies behind, past
-    ``value``, or with a <= 0."""
+    ``value``, or with a below DIVERGENCE_MIN_EXPONENT (a fold's signature).  The approach walks fit
+    their meshes to numerics.defect_tol (a path's coarser meshes can fold where the resolved branch
+    runs on: case c0046); one that stops short of its target (an estimate past lambda*) gives the
+    point it reached as the next one."""
     from ...bvp.continuation import tangent_predictor
     from .exact import stacked_solution
+    from .solver import incline_path
     fun, p, info = state
     labels, pin = tuple(info["labels"]), bool(info["pin"])
     H1, lam1 = float(p[0]), float(th[k])
@@ -445,10 +454,21 @@ def depth_divergence(solver, state, th, k: int, value: float, H_start: float, ma
         if not (np.isfinite(a) and a > 0 and (lam_star - pts[-1][0]) * direction > 0):
             return None
         lam = pts[-1][0] + 0.5 * (lam_star - pts[-1][0])
-        new, walk = solver.continue_exact(cur, _leg_theta(th, k, lam), verify=False)
+        # meshes fitted to defect_tol on the way (not the paths' coarser tolerance): a coarse mesh
+        # folds where the resolved branch runs on (stress-run case c0046: a fold at H/d 794 on 50
+        # intervals, none on 200 up to H/d 10,000)
+        target = _leg_theta(th, k, lam)
+        new, walk = solver.continue_exact(cur, target, verify=False, path_factor=1.0)
         steps += walk.steps
         if new is None:
-            return None
+            # stopped short (an estimate past lambda*, from a first point on a coarse mesh: c0046):
+            # the point it reached, if it got on, is the next one
+            if not walk.reached > 0.0:
+                return None
+            fun_r, p_r, info_r = walk.state
+            new = stacked_solution(solver, incline_path(cur.theta, target)(walk.reached), info_r["labels"], fun_r,
+                                   p_r, info_r["pin"], dict(info_r))
+            lam = float(new.theta[k])
         cur, H_max = new, max(H_max, float(new.H))
         pts.append((lam, d_of(new)))
         a, new_star = fit(pts[-2], pts[-1])
@@ -457,8 +477,8 @@ def depth_divergence(solver, state, th, k: int, value: float, H_start: float, ma
             break
     else:
         return None
-    if not (np.isfinite(a) and a > 0 and (value - lam_star) * direction >= 0):
-        return None
+    if not (np.isfinite(a) and a >= DIVERGENCE_MIN_EXPONENT and (value - lam_star) * direction >= 0):
+        return None          # behind, past the leg, or a fold's (D ~ (lambda_f - lambda)^1/2 fits a -> 0)
     sk = cur.stats["stacked"]
     return End(k, float(lam_star), "divergence", _leg_theta(th, k, lam_star), H_max, math.nan, steps,
                tuple(sk.labels), sk.fun.N, change, sk.fun, np.asarray(sk.p, float), bool(sk.pinned), exponent=float(a))
@@ -605,6 +625,7 @@ class Leg:
     status: str = ""
     steps: int = 0
     seconds: float = 0.0
+    skipped: int = 0                # failed remedies its walks did not retry (continue_exact's memo)
 
     def row(self) -> tuple:
         return (self.k, self.start, self.value, self.status, self.steps, self.seconds)
@@ -627,6 +648,7 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
         new, walk = solver.continue_exact(here, target, min_step=ms, verify=verify,
                                           retry_remedies=_retry or ms == MIN_STEPS[-1])
         leg.steps += walk.steps
+        leg.skipped += getattr(walk, "remedies_skipped", 0)
         if new is not None:
             leg.solution, leg.status = new, walk.status
             break
@@ -642,7 +664,7 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             if past is None:
                 end = None
             else:
-                _walk_on(solver, leg, end, past, value, verify, _depth, "a segment appears or vanishes")
+                _walk_on(solver, leg, end, past, value, verify, _depth, "a segment appears or vanishes", second_pass)
                 break
         if end is None and ms == MIN_STEPS[-1]:
             # nothing located near where the finest walk stopped: a depth that runs away, else the
@@ -655,7 +677,8 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
         elif end is not None and end.kind == "fold" and end.vanishing is not None:
             past = past_vanishing(solver, end, value)
             if past is not None:       # the segment vanishes at the fold and the family without it goes on
-                _walk_on(solver, leg, end, past, value, verify, _depth, "a segment vanishes at a fold of its family")
+                _walk_on(solver, leg, end, past, value, verify, _depth, "a segment vanishes at a fold of its family",
+                         second_pass)
                 break
             if solver._deadline is not None and time.perf_counter() > solver._deadline:
                 # the case's time limit, not the family, stopped it: not an end
@@ -665,12 +688,12 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
             leg.end, leg.near_end, leg.status = end, here, f"ends at {end.value:.10g}"
             break
         leg.reached, leg.status = here, walk.status
-    if (second_pass and leg.solution is None and leg.end is None and not _retry
+    if (second_pass and leg.solution is None and leg.end is None and not _retry and leg.skipped
             and not leg.status.startswith("time limit")
             and not (solver._deadline is not None and time.perf_counter() > solver._deadline)):
         # stopped with nothing located: the leg once more with every failed remedy retried at the
         # shorter steps (its walks skip those retries to save time; stress-run case c0483 reaches
-        # its vanishing fold only with them)
+        # its vanishing fold only with them).  Not when no retry was skipped: the same walks again.
         again = walk_leg(solver, sol, k, value, verify, _depth, _retry=True)
         again.steps += leg.steps
         if again.solution is not None or again.end is not None:
@@ -679,13 +702,14 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
     return leg
 
 
-def _walk_on(solver, leg: Leg, end: End, past, value: float, verify: bool, depth: int, what: str) -> None:
+def _walk_on(solver, leg: Leg, end: End, past, value: float, verify: bool, depth: int, what: str,
+             second_pass: bool = True) -> None:
     """The rest of ``leg`` from ``past``, the solution just beyond the point ``end`` that is not an
     end of the branch (:func:`past_junction`, :func:`past_vanishing`): walked as a leg of its own
     (:func:`walk_leg`, one level deeper) and merged into ``leg``, whose status lists the points
     passed (``what`` happens at them)."""
     leg.through.append(end)
-    sub = walk_leg(solver, past, leg.k, value, verify, depth + 1)
+    sub = walk_leg(solver, past, leg.k, value, verify, depth + 1, second_pass=second_pass)
     leg.steps += sub.steps
     leg.solution, leg.end, leg.near_end, leg.reached = sub.solution, sub.end, sub.near_end, sub.reached
     leg.through += sub.through

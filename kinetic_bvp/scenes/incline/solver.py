@@ -575,11 +575,11 @@ class InclineSolver:
         return exact.sharpen(self, theta, comp, max_passes)
 
     def continue_exact(self, sol: "Solution", theta_to, max_steps: int = 200, min_step: float = 1.0 / 4096,
-                       verify: bool = True, retry_remedies: bool = False):
+                       verify: bool = True, retry_remedies: bool = False, path_factor: float | None = None):
         """Follow an exact-interface solution to theta_to in the exact model itself
         (:func:`kinetic_bvp.scenes.incline.exact.continue_exact`): (Solution or None, PathResult)."""
         from . import exact
-        return exact.continue_exact(self, sol, theta_to, max_steps, min_step, verify, retry_remedies)
+        return exact.continue_exact(self, sol, theta_to, max_steps, min_step, verify, retry_remedies, path_factor)
 
     def _beyond_dense_core(self, theta) -> dict | None:
         """The a-priori expectation (:func:`kinetic_bvp.scenes.incline.diagnosis.expectation`) if it rules out a
