@@ -24,6 +24,7 @@ state's scale.
 """
 from __future__ import annotations
 
+import functools
 import time
 
 import casadi as ca
@@ -38,7 +39,14 @@ def collocation_matrices(degree: int, scheme: str):
     """Points tau_0 = 0, tau_1..tau_K, derivative matrix C, continuity vector D, quadrature B.
 
     C[r, j] = l_r'(tau_j), D[r] = l_r(1), B[r] = int_0^1 l_r with l_r the Lagrange basis.
+    (Fresh copies of arrays computed once per degree and scheme: a warm generic solve asked for
+    them twice, 1.3 ms each.)
     """
+    return tuple(a.copy() for a in _collocation_matrices(int(degree), scheme))
+
+
+@functools.lru_cache(maxsize=32)
+def _collocation_matrices(degree: int, scheme: str):
     if scheme not in ("legendre", "radau"):
         raise ValueError(f"scheme must be 'legendre' or 'radau', not {scheme!r}")
     tau = np.array([0.0] + list(ca.collocation_points(degree, scheme)))

@@ -42,6 +42,9 @@ a spike where a large component crosses zero (T9's y' ~ 1e6 does, at x = 0).
    an easy step (<= 4 Newton iterations) and halves after a failure; below
    ``min_step`` the continuation stops (status 3).  This is the classical
    way to reach small perturbation parameters ([3]_, [5]_, [1]_ Ch. 8).
+   A warm start from an earlier result of the same workspace that met its
+   tolerance (status 0) at ``theta_start`` is taken as the solve of step 1
+   on its own (refined) mesh: neither re-solved nor redistributed there.
 3. **Error estimate** at the target theta.  (a) Discretisation error: the
    problem is re-solved on the mesh with every interval halved, from the
    interpolated solution, and the error of the coarse solution x_h is
@@ -339,15 +342,6 @@ def solve_generic(bvp: BVP, guess, tol: float = 1e-6, theta=None, *, theta_start
         return (f"At theta = {np.array2string(info['theta'], precision=6)} on {info['N']} intervals "
                 f"({where}): {tried}; largest residual {info['residual']:.3g} in the {info['worst']}.")
 
-    # -- first solve at theta_start on the starting mesh ----------------
-    fun, p1, cur = solve(theta_start, start.mesh, start, p, "start")
-    if not cur["success"]:
-        return result(2, failed(cur, "the solve from the guess") + " Try a better guess, a larger "
-                      "perturbation parameter to start the continuation from, or more intervals.",
-                      None, p, theta_start)
-    p = p1
-    n_nominal = fun.N           # intervals placed by equidistribution (limit_ratio adds to them)
-
     def redistribute(state, th, what):
         for _ in range(redistribute_passes):
             new = solve(th, select_mesh(state[0], n_nominal), state[0], state[1], what)
@@ -355,7 +349,29 @@ def solve_generic(bvp: BVP, guess, tol: float = 1e-6, theta=None, *, theta_start
                 break
             state = new
         return state
-    fun, p, cur = redistribute((fun, p, cur), theta_start, "redistribute")
+
+    # -- first solve at theta_start on the starting mesh ----------------
+    # A warm start from a result of this workspace that met its tolerance at theta_start is that
+    # solve already, on a mesh the refinement chose: the continuation starts from it as it is (no
+    # re-solve, no redistribution: 3 of a warm solve's 7 collocation solves before)
+    # (at theta_start = theta, one solve there gives the error estimate its Jacobian; still no
+    # redistribution)
+    solved_start = (isinstance(guess, GenericResult) and guess.status == 0 and guess.fun is not None
+                    and getattr(guess, "workspace", None) is ws
+                    and np.array_equal(np.atleast_1d(np.asarray(guess.theta, float)), theta_start))
+    if solved_start and not np.array_equal(theta_start, theta):
+        fun, cur = guess.fun, {"success": True, "N": guess.fun.N, "what": "warm start (solved)"}
+        n_nominal = fun.N
+    else:
+        fun, p1, cur = solve(theta_start, start.mesh, start, p, "start")
+        if not cur["success"]:
+            return result(2, failed(cur, "the solve from the guess") + " Try a better guess, a larger "
+                          "perturbation parameter to start the continuation from, or more intervals.",
+                          None, p, theta_start)
+        p = p1
+        n_nominal = fun.N           # intervals placed by equidistribution (limit_ratio adds to them)
+        if not solved_start:
+            fun, p, cur = redistribute((fun, p, cur), theta_start, "redistribute")
 
     # -- continuation theta_start -> theta, redistributing the mesh ------
     steps = 0

@@ -9,6 +9,7 @@ of an error density, :func:`limit_ratio` grades neighbours within a factor 2.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -48,16 +49,30 @@ _BASIS_CACHE: dict = {}
 
 
 def _lagrange_basis(tau: np.ndarray, s: np.ndarray, derivative: bool) -> np.ndarray:
+    coeffs = _lagrange_coefficients(tuple(float(t) for t in tau), derivative)
+    out = np.zeros((len(s), len(coeffs)))
+    for r, c in enumerate(coeffs):
+        out[:, r] = np.polyval(c, s)        # what np.poly1d(c)(s) computes, without building it
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _lagrange_coefficients(tau: tuple, derivative: bool) -> tuple:
+    """The polynomial coefficients (highest power first, as np.poly1d keeps them) of the Lagrange
+    basis on the nodes ``tau``, or of its derivatives: computed once per node set (a warm generic
+    solve evaluated them some 10 times, 2 ms)."""
     n = len(tau)
-    out = np.zeros((len(s), n))
+    out = []
     for r in range(n):
         coeff = np.array([1.0])
         for q in range(n):
             if q != r:
                 coeff = np.convolve(coeff, [1.0, -tau[q]]) / (tau[r] - tau[q])
         poly = np.poly1d(coeff)
-        out[:, r] = (np.polyder(poly) if derivative else poly)(s)
-    return out
+        c = (np.polyder(poly) if derivative else poly).coeffs.copy()
+        c.flags.writeable = False
+        out.append(c)
+    return tuple(out)
 
 
 def mesh_nodes(mesh: np.ndarray, tau: np.ndarray) -> np.ndarray:

@@ -373,7 +373,10 @@ def solve_bvp(fun, bc, x, y, p=None, S=None, fun_jac=None, bc_jac=None, tol=1e-3
             p = np.asarray(warm_gen.p, float)
     else:
         start = _start(ref, x, y, a, b, tau)
-    gen = solve_generic(ref.bvp, start, tol, th if th is not None else np.zeros(0),
+    # a warm result goes in whole (solve_generic takes one that met its tolerance at theta_start as
+    # solved there); its solution on its mesh is the start either way
+    guess = warm_gen if warm_gen is not None and warm_gen.fun is not None else start
+    gen = solve_generic(ref.bvp, guess, tol, th if th is not None else np.zeros(0),
                         theta_start=th0, p_guess=(p if p is not None else np.zeros(0)),
                         degree=degree, scheme=scheme, n_intervals=start.N,
                         max_intervals=max_nodes - 1, max_refinements=max_refinements,

@@ -178,6 +178,29 @@ def test_cash_problem_by_continuation_in_theta(name):
     assert again.generic.workspace is res.generic.workspace
 
 
+def test_a_warm_start_in_a_new_theta_goes_on_from_the_solved_result():
+    # a result that met its tolerance at theta_start, on this workspace, is the start of the
+    # continuation as it is: no re-solve or redistribution at theta_start (3 of the 7 collocation
+    # solves of such a warm solve before), and the answer still meets tol against the exact solution
+    pb = PROBLEMS["T2_boundary_layer"]
+    fun, bc = pb.scipy_form()
+    x = np.linspace(pb.a, pb.b, 33)
+    y = pb.guess((x - pb.a) / (pb.b - pb.a), 0.06)[:2]
+    first = solve_bvp(fun, bc, x, y, tol=1e-6, theta=[0.06])
+    assert first.success, first.message
+    res = solve_bvp(fun, bc, x, y, tol=1e-6, theta=[0.05], warm=first)
+    assert res.success and res.generic.workspace is first.generic.workspace, res.message
+    whats = [h["what"] for h in res.generic.history]
+    assert "start" not in whats and "redistribute" not in whats and whats[0] == "continuation", whats
+    exact = lambda s: np.vstack(pb.exact_fn(s, 0.05))  # noqa: E731
+    assert scaled_error(res, exact, pb.a, pb.b, 4001) <= 1e-6
+    # a result that did not meet its tolerance is solved again from the start
+    loose = solve_bvp(fun, bc, x, y, tol=1e-6, theta=[0.06], max_nodes=40)
+    assert not loose.success
+    again = solve_bvp(fun, bc, x, y, tol=1e-6, theta=[0.05], warm=loose, max_nodes=20000)
+    assert again.generic.history[0]["what"] == "start"
+
+
 def test_continuation_limit_is_status_6():
     pb = PROBLEMS["T20_corner_layer"]
     fun, bc = pb.scipy_form()
