@@ -323,7 +323,8 @@ out = {"intervals": N, "scheme": scheme, "degree": K, "n_unknowns": col.n_w, "bu
        "newton_s": best, "newton_iterations": it, "newton_status": st["status"],
        "peak_rss_newton_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 if do_ipopt:
-    t0 = time.perf_counter(); col.solver("ipopt", sv._ipopt_options()); out["ipopt_build_s"] = time.perf_counter() - t0
+    wall = sv._ipopt_wall_budget()           # the options of the solve below (its solver is this one)
+    t0 = time.perf_counter(); col.solver("ipopt", sv.workspace.ipopt_options(wall)); out["ipopt_build_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fp, Hp = sv.predict(f0, H0, th0, th)
     f, H, st = sv.solve_on_mesh(th, mesh, fp, Hp, method="ipopt")

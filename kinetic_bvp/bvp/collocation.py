@@ -384,7 +384,9 @@ class Collocation:
                 if not hasattr(D, "toarray"):        # dense (n_theta = 1 comes back 1-D)
                     D = np.asarray(D).reshape(dth.size_out(0), order="F")
                 rhs = D @ dP[:nt]
-                return buffered(self._implicit[1])(w, P, rhs)[0]
+                # the solve by a plain call: a function buffer keeps a memory of its own, and with
+                # it csparse's factors (90 MB more at 10,000 intervals, docs/benchmarks.md section 6)
+                return np.array(self._implicit[1](w, P, rhs)).ravel()
             except RuntimeError:
                 return np.full(self.n_w, np.nan)
         if getattr(self, "_tangent", (None,))[0] is not jac:

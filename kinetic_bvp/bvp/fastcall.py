@@ -9,7 +9,9 @@ zero-copy buffers (``Function.buffer()``: inputs and outputs bound once to numpy
 memoryviews), and returns dense outputs as numpy arrays and sparse ones as scipy CSC matrices
 (their structure computed once).  Errors raise ``RuntimeError`` as a plain call does (csparse on
 a NaN, say).  Not re-entrant: one instance per function and thread (the solvers here are
-single-threaded; parallel runs use processes).
+single-threaded; parallel runs use processes).  Not for functions with a linear solve inside: a
+buffer checks out a memory of its own, and with it the solver's factors (the predictor's solve
+through a buffer: 90 MB more at 10,000 intervals).
 """
 from __future__ import annotations
 

@@ -197,6 +197,21 @@ class Workspace:
         dw = col.newton_correction(w, P)
         return bool(np.all(np.isfinite(dw)) and np.max(np.abs(dw)) <= tol)
 
+    def ipopt_options(self, wall: float | None = None) -> dict:
+        """The IPOPT options of a solve (``wall``: its max_wall_time, :func:`wall_budget`).
+
+        mumps_scaling 0: the variables and equations are scaled already, and MUMPS's own scaling of
+        this square KKT system (zero Hessian block) is what made IPOPT stall on meshes of 600+
+        intervals (issue 4); exact Hessian (built on the mapped one-interval graph, so cheap): the
+        limited-memory approximation fails more often from cold guesses."""
+        pol = self.policy
+        opts = {"ipopt.tol": pol.ipopt_tol, "ipopt.constr_viol_tol": pol.ipopt_tol,
+                "ipopt.max_iter": pol.ipopt_max_iter, "ipopt.mumps_scaling": 0,
+                "ipopt.hessian_approximation": "exact"}
+        if wall is not None:
+            opts["ipopt.max_wall_time"] = float(wall)
+        return opts
+
     def _run(self, m, col, w0, P, lb, ub, max_iter: int | None = None, line_search: bool = True):
         """One Newton or IPOPT run: (w, g, ok, status, iterations). CasADi's messages are captured."""
         pol = self.policy
@@ -220,16 +235,7 @@ class Workspace:
             if wall is not None and wall <= 0.0:
                 return (np.full_like(w0, np.nan), np.full(col.n_g, np.nan), False,
                         "time limit reached before IPOPT could start", 0)
-            opts = {"ipopt.tol": pol.ipopt_tol, "ipopt.constr_viol_tol": pol.ipopt_tol,
-                    "ipopt.max_iter": pol.ipopt_max_iter, "ipopt.mumps_scaling": 0,
-                    "ipopt.hessian_approximation": "exact"}
-            # mumps_scaling 0: the variables and equations are scaled already, and MUMPS's own
-            # scaling of this square KKT system (zero Hessian block) is what made IPOPT stall on
-            # meshes of 600+ intervals (issue 4); exact Hessian (built on the mapped one-interval
-            # graph, so cheap): the limited-memory approximation fails more often from cold guesses
-            if wall is not None:
-                opts["ipopt.max_wall_time"] = float(wall)
-            solver = col.solver("ipopt", opts)
+            solver = col.solver("ipopt", self.ipopt_options(wall))
             try:
                 w = np.array(solver(x0=w0, p=P, lbg=0, ubg=0, lbx=lb, ubx=ub)["x"]).ravel()
                 rst = solver.stats()
