@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .fastcall import buffered
+from .fastcall import as_csc, buffered
 from .mesh import MeshFunction
 
 #: collocation -> {k: the fold test function's gradient} (:meth:`_System.sigma_gradient`)
@@ -122,10 +122,8 @@ class _System:
         P = self.P(lam)
         _, jac, dth = self.col.numeric()
         J, g = buffered(jac)(w, P)
-        D = buffered(dth)(w, P)[0]
-        gl = (D[:, self.k].toarray().ravel() if hasattr(D, "toarray")
-              else np.asarray(D).reshape(dth.size_out(0), order="F")[:, self.k])
-        return J, g, gl
+        D = as_csc(buffered(dth)(w, P)[0], dth.size_out(0))
+        return J, g, D[:, [self.k]].toarray().ravel()
 
     def residual(self, w, lam) -> np.ndarray:
         """g at (w, lambda)."""

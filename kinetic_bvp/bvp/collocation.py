@@ -30,7 +30,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .fastcall import buffered
+from .fastcall import as_csc, buffered
 from .mesh import MeshFunction, mesh_nodes
 from .problem import BVP
 
@@ -380,10 +380,7 @@ class Collocation:
                 wm, Pm, rm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par), ca.MX.sym("r", self.n_g)
                 self._implicit = (jac, ca.Function("implicit", [wm, Pm, rm], [-ca.solve(jac(wm, Pm)[0], rm, "csparse")]))
             try:         # through the functions' buffers (fastcall: no DM conversions)
-                D = buffered(dth)(w, P)[0]
-                if not hasattr(D, "toarray"):        # dense (n_theta = 1 comes back 1-D)
-                    D = np.asarray(D).reshape(dth.size_out(0), order="F")
-                rhs = D @ dP[:nt]
+                rhs = as_csc(buffered(dth)(w, P)[0], dth.size_out(0)) @ dP[:nt]
                 # the solve by a plain call: a function buffer keeps a memory of its own, and with
                 # it csparse's factors (90 MB more at 10,000 intervals, docs/benchmarks.md section 6)
                 return np.array(self._implicit[1](w, P, rhs)).ravel()

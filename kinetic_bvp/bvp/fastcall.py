@@ -19,7 +19,7 @@ import weakref
 
 import numpy as np
 
-__all__ = ["BufferedCall", "buffered"]
+__all__ = ["BufferedCall", "buffered", "as_csc"]
 
 
 class BufferedCall:
@@ -77,3 +77,12 @@ def buffered(f) -> BufferedCall:
     if call is None:
         call = _CALLS[f] = BufferedCall(f)
     return call
+
+
+def as_csc(x, shape):
+    """An output of :class:`BufferedCall` that is a matrix as a scipy CSC matrix of ``shape`` (a dense
+    output comes back as a numpy array, 1-D when it has one column)."""
+    import scipy.sparse as sps
+    if sps.issparse(x):
+        return x
+    return sps.csc_matrix(np.asarray(x, float).reshape(shape, order="F"))

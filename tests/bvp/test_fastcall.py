@@ -74,3 +74,17 @@ def test_the_cache_lets_a_dead_function_go():
     del f
     gc.collect()
     assert len(fastcall._CALLS) == n - 1
+
+
+def test_a_one_column_dense_output_is_a_matrix_again():
+    # dg/dtheta with one theta and theta-dependent boundary rows is dense n x 1: the call gives it
+    # 1-D, as_csc gives the matrix the callers index by column
+    from kinetic_bvp.bvp.fastcall import as_csc
+    x = ca.MX.sym("x", 3)
+    f = ca.Function("f", [x], [ca.vertcat(x[0], 2 * x[1], 3 * x[2])])
+    out = buffered(f)(np.array([1.0, 2.0, 3.0]))[0]
+    assert out.shape == (3,)
+    D = as_csc(out, f.size_out(0))
+    assert D.shape == (3, 1) and np.array_equal(D[:, [0]].toarray().ravel(), [1.0, 4.0, 9.0])
+    S = as_csc(buffered(_function())(np.ones(4), np.ones(2))[2], (4, 4))
+    assert S.shape == (4, 4) and S.nnz == np.array(_function()(np.ones(4), np.ones(2))[2]).astype(bool).sum()

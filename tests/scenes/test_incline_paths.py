@@ -21,6 +21,13 @@ MAT = (0.6, 0.5, math.pi / 3)
 CASE = "configs/fig1_28deg.yaml"
 
 
+def from_anchor(*case):
+    """paths.reach the case (inclination deg, hold-up, e, c, psi) from the anchor, the paper's
+    material at 22 deg and hold-up 5, as the stress runner does from its first start."""
+    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
+    return paths.reach(a.solver, a, theta_vector(*case))
+
+
 def test_legs_step_away_from_the_fold_first_and_end_in_the_inclination():
     a = theta_vector(22.0, 5.0, 0.6, 0.5, math.pi / 3)
     b = theta_vector(30.0, 50.0, 0.4, 0.8, 0.5)
@@ -179,8 +186,7 @@ def test_a_path_goes_through_the_point_where_a_segment_vanishes_at_its_familys_f
     # (segments dense L = d / L_20 / L = d / collisional) shrinks to nothing at a fold of that family
     # (27.352 deg, its width 5e-7 there); the family without it goes on from that point, to a smooth
     # fold of its own 0.007 deg further, which ends the branch (before: continuation_failed)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(30.472, 2.6778, 0.6325, 0.5143, 1.2582))
+    r = from_anchor(30.472, 2.6778, 0.6325, 0.5143, 1.2582)
     assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is None, r.reason
     assert "through 1 point(s) where a segment vanishes" in r.legs[-1][3]
     passed = float(r.legs[-1][3].split("fold of its family: ")[1].rstrip(")"))
@@ -193,8 +199,7 @@ def test_a_dense_core_near_random_close_packing_is_followed():
     # dense segment with chains at nu = 0.5996; Newton's residual stagnates at 1.5e-9 there (the
     # energy balance's production and dissipation nearly cancel), accepted on its correction of
     # 6e-12 (tests/bvp/test_newton_acceptance.py); before: continuation_failed at c = 0.370
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(19.8667, 63.4808, 0.7096, 0.2409, 1.12351))
+    r = from_anchor(19.8667, 63.4808, 0.7096, 0.2409, 1.12351)
     assert r.solution is not None and r.solution.converged, r.reason
     assert float(np.max(r.solution.profiles["nu"])) > 0.599
 
@@ -204,8 +209,7 @@ def test_a_branch_whose_depth_diverges_ends_there():
     # collisional layer dilates without bound (H/d 11 at 19.4 deg, 108 at 23.3 deg); the walk
     # approaches the inclination where H diverges, refitting H ~ (lambda* - lambda)^-a on the way,
     # and the case (34.8 deg) lies beyond it (before: continuation_failed)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(34.793, 6.2926, 0.6923, 0.9639, 0.5774))
+    r = from_anchor(34.793, 6.2926, 0.6923, 0.9639, 0.5774)
     assert r.beyond_fold and r.end.kind == "divergence", r.reason
     assert math.degrees(r.end.value) == pytest.approx(23.628, abs=2e-3)
     assert 0.9 < r.end.exponent < 1.2 and r.end.H > 1000 and r.end.change_on_halving < 1e-6
@@ -221,8 +225,7 @@ def test_a_fold_of_the_coarse_path_meshes_does_not_hide_a_divergence():
     # no fold on 200 up to H/d 10,000.  depth_divergence approaches lambda* on meshes fitted to
     # defect_tol, and from where a walk stopped short when an estimate overshot (before: no end
     # located, continuation_failed)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(29.6355, 9.9367, 0.7294, 0.9604, 0.52508))
+    r = from_anchor(29.6355, 9.9367, 0.7294, 0.9604, 0.52508)
     assert r.beyond_fold and r.end.kind == "divergence", r.reason
     assert math.degrees(r.end.value) == pytest.approx(21.340, abs=1e-3)
     assert r.end.H > 1e4 and 0.9 < r.end.exponent < 1.2
@@ -233,8 +236,7 @@ def test_a_junction_whose_layer_family_needs_full_newton_steps_is_located():
     # reaches 0 at 26.536 deg; the family with a collisional base layer of 0 there solves with full
     # Newton steps (8) where the damped ones crept past their 20 iterations, so layer_family now
     # tries those first: its layer runs back, a corner fold (before: continuation_failed)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(31.8497, 3.8751, 0.5104, 0.5954, 0.73165))
+    r = from_anchor(31.8497, 3.8751, 0.5104, 0.5954, 0.73165)
     assert r.beyond_fold and r.end.kind == "junction", r.reason
     assert math.degrees(r.end.value) == pytest.approx(26.536085, abs=1e-5)
     assert r.end.change_on_halving < 1e-8
@@ -246,7 +248,7 @@ def test_a_failed_remedy_of_a_step_is_not_retried_from_the_same_point(monkeypatc
     # point do not try it again (the step is halved); the case still converges
     from kinetic_bvp.bvp import continuation as cont
     from kinetic_bvp.scenes.incline import exact
-    records, solved = [], []
+    records = []
     follow = cont.follow
 
     def recording(path, state, step, *args, **kw):
@@ -254,8 +256,7 @@ def test_a_failed_remedy_of_a_step_is_not_retried_from_the_same_point(monkeypatc
         records.append(res.record)
         return res
     monkeypatch.setattr(exact, "follow", recording)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(20.4068, 31.524, 0.7005, 0.6138, 0.62939))
+    r = from_anchor(20.4068, 31.524, 0.7005, 0.6138, 0.62939)
     assert r.solution is not None and r.solution.converged, r.reason
     skipped = [(i, j) for i, rec in enumerate(records) for j, x in enumerate(rec) if "(not retried: drop)" in x[1]]
     assert skipped, records
@@ -269,8 +270,7 @@ def test_a_branch_rising_almost_vertically_is_followed_by_arclength_to_its_fold(
     # from there, but almost vertically (H/d 41.3 -> 43.2 within 0.0016 deg): natural steps of 2^-12
     # of the leg fail, the fold's Newton from there does not reach it, and pseudo-arclength steps
     # find the fold at 16.0728 deg (before: continuation_failed 3.5e-5 rad past the vanishing point)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(24.2127, 22.7182, 0.9087, 0.6651, 1.53505))
+    r = from_anchor(24.2127, 22.7182, 0.9087, 0.6651, 1.53505)
     assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is None, r.reason
     assert math.degrees(r.end.value) == pytest.approx(16.072758, abs=1e-5)
     assert r.end.segments == (1, 0) and r.end.change_on_halving < 1e-8 and r.end.H > 43.0
@@ -284,8 +284,7 @@ def test_a_junction_under_a_thin_segment_is_passed_closer_to_it():
     # started 1e-3 of the leg beyond the junction would be thicker than that segment, so the layer
     # family is started closer (1e-4 of the leg), and the branch goes on to a fold at 25.7718 deg
     # where a segment vanishes (before: continuation_failed at the junction)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(33.4143, 93.6151, 0.6901, 0.7392, 1.44085))
+    r = from_anchor(33.4143, 93.6151, 0.6901, 0.7392, 1.44085)
     assert r.beyond_fold and r.end.kind == "fold", r.reason
     assert "through 1 point(s) where a segment appears or vanishes" in r.legs[-1][3]
     passed = float(r.legs[-1][3].split("appears or vanishes: ")[1].rstrip(")"))
@@ -296,8 +295,7 @@ def test_the_family_without_a_vanishing_segment_has_a_bounded_ipopt(monkeypatch)
     # c0325 again (its family without the chain segment needs IPOPT, 0.7 s): with no time for IPOPT the
     # vanishing fold is the end, and its message says that it was the budget, not the family, that ran out
     monkeypatch.setattr(paths, "PAST_IPOPT_S", 0.0)
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(30.472, 2.6778, 0.6325, 0.5143, 1.2582))
+    r = from_anchor(30.472, 2.6778, 0.6325, 0.5143, 1.2582)
     assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is not None, r.reason
     assert "did not solve within 0 s" in r.reason and "time limit" in r.reason
 
@@ -325,8 +323,7 @@ def test_a_leg_that_stops_unlocated_is_walked_again_with_the_remedies_retried():
     # stress-run case c0483: the pinned family chain | collisional loses its chain base segment (4e-5 of
     # the depth) near 24.04 deg; walks that skip retrying a failed drop at shorter steps stop there with
     # nothing located; the leg walked again with the retries ends at that vanishing fold
-    a = solve_case(CASE, inclination_deg=22.0, holdup=5.0)
-    r = paths.reach(a.solver, a, theta_vector(32.8765, 1.1407, 0.6484, 0.9506, 0.948))
+    r = from_anchor(32.8765, 1.1407, 0.6484, 0.9506, 0.948)
     assert r.beyond_fold and r.end.kind == "fold" and r.end.vanishing is not None, r.reason
     assert math.degrees(r.end.value) == pytest.approx(24.041164, abs=1e-5)
 

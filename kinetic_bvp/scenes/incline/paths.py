@@ -383,6 +383,16 @@ def arclength_end(solver, state, th, k: int, value: float) -> End | None:
                int(j.iterations), labels, n_int, change, j.fun, np.asarray(j.p, float), pin)
 
 
+def _where_stopped(solver, sol, target, walk):
+    """The (unverified) stacked solution where ``walk``, :meth:`continue_exact` from ``sol`` towards
+    ``target``, stopped."""
+    from .exact import stacked_solution
+    from .solver import incline_path
+    fun, p, info = walk.state
+    return stacked_solution(solver, incline_path(sol.theta, target)(walk.reached), info["labels"], fun, p,
+                            info["pin"], dict(info))
+
+
 #: a walk that stops with the depth grown this many times over its leg's start is checked for a
 #: divergence of the depth (:func:`depth_divergence`)
 DIVERGENCE_GROWTH = 10.0
@@ -415,7 +425,6 @@ def depth_divergence(solver, state, th, k: int, value: float, H_start: float, ma
     point it reached as the next one."""
     from ...bvp.continuation import tangent_predictor
     from .exact import stacked_solution
-    from .solver import incline_path
     fun, p, info = state
     labels, pin = tuple(info["labels"]), bool(info["pin"])
     H1, lam1 = float(p[0]), float(th[k])
@@ -465,9 +474,7 @@ def depth_divergence(solver, state, th, k: int, value: float, H_start: float, ma
             # the point it reached, if it got on, is the next one
             if not walk.reached > 0.0:
                 return None
-            fun_r, p_r, info_r = walk.state
-            new = stacked_solution(solver, incline_path(cur.theta, target)(walk.reached), info_r["labels"], fun_r,
-                                   p_r, info_r["pin"], dict(info_r))
+            new = _where_stopped(solver, cur, target, walk)
             lam = float(new.theta[k])
         cur, H_max = new, max(H_max, float(new.H))
         pts.append((lam, d_of(new)))
@@ -638,8 +645,6 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
     False leaves the leg's end unverified (a waypoint).  ``second_pass``: a leg that stops with
     nothing located is walked once more with every failed remedy retried (the stress runner keeps
     that for its last start, the anchor)."""
-    from .exact import stacked_solution
-    from .solver import incline_path
     t0 = time.perf_counter()
     leg = Leg(k, float(sol.theta[k]), float(value))
     target = _leg_theta(sol.theta, k, value)
@@ -652,9 +657,8 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
         if new is not None:
             leg.solution, leg.status = new, walk.status
             break
-        th = incline_path(here.theta, target)(walk.reached)
-        fun, p, info = walk.state
-        here = stacked_solution(solver, th, info["labels"], fun, p, info["pin"], dict(info))
+        here = _where_stopped(solver, here, target, walk)
+        th = here.theta
         if walk.status == "time limit":          # the solver's deadline (numerics.time_limit_s)
             leg.reached, leg.status = here, walk.status
             break
