@@ -310,8 +310,8 @@ nb = base.solve(th0)
 sv = InclineSolver(SMOOTHED, numerics=Numerics(degree=K, scheme=scheme))
 mesh = graded_mesh(N, 0.5)
 t0 = time.perf_counter(); col = sv.collocation(N); t_col = time.perf_counter() - t0
-t0 = time.perf_counter(); col.solver("newton", {"abstol": sv.numerics.ipopt_tol, "max_iter": 20})
-col.jac_g_fun(); t_rf = time.perf_counter() - t0
+t0 = time.perf_counter(); col.jacobian_assembly(); col.numeric()[0]; col.numeric()[2]   # Newton's functions
+t_rf = time.perf_counter() - t0
 f0, H0, st0 = sv.solve_on_mesh(th0, mesh, nb.fun, nb.H, method="newton")
 best, it = math.inf, None
 for _ in range(3):

@@ -30,6 +30,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from . import sparse_lu
 from .fastcall import as_csc, buffered
 from .mesh import MeshFunction, mesh_nodes
 from .problem import BVP
@@ -193,6 +194,7 @@ class Collocation:
         self._jac = None
         self.build_time = time.perf_counter() - t0
         self._solvers = {}
+        self._point = None        # [w, P, J or None, g, (LU,) or None]: the last point evaluated
 
     def interval_function(self):
         """The one-interval SX function (:func:`interval_function`) of this problem, degree and scheme."""
@@ -337,19 +339,33 @@ class Collocation:
         """(g, jac_g, dg_dtheta) for numeric evaluation: the same functions as :attr:`g_fun`,
         :meth:`jac_g_fun` and :meth:`theta_jacobian`, built on the compiled one-interval kernels
         once they are loaded (:mod:`kinetic_bvp.bvp.compiled`), else those functions themselves.
-        No derivatives of these are taken: AD goes through the symbolic ones."""
+        No derivatives of these are taken: AD goes through the symbolic ones.  Each is built on
+        first access (:class:`NumericFunctions`): Newton's path needs the assembled Jacobian
+        (:meth:`jacobian_assembly`) and not the CasADi one, whose gather of 1.56 million nonzeros
+        costs 120 MB at 10,000 intervals."""
         kern = self.kernels
         gen = kern.group.generation if self.formulation == "map" else 0
         cached = getattr(self, "_numeric", None)
         if cached is not None and cached[0] == gen:
             return cached[1]
         if self.formulation == "map" and kern.interval.function() is not kern.interval.vm:
-            fun = (self._g_with(kern.interval.function()), self._jac_with(kern.jac.function()),
-                   self._dtheta_with(kern.dtheta.function()))
+            fun = NumericFunctions(lambda: self._g_with(kern.interval.function()),
+                                   lambda: self._jac_with(kern.jac.function()),
+                                   lambda: self._dtheta_with(kern.dtheta.function()))
         else:
-            fun = (self.g_fun, self.jac_g_fun(), self.theta_jacobian())
+            fun = NumericFunctions(lambda: self.g_fun, self.jac_g_fun, self.theta_jacobian)
         self._numeric = (gen, fun)
         return fun
+
+    def jacobian_assembly(self) -> "JacobianAssembly":
+        """The (cached) :class:`JacobianAssembly` on the numeric (compiled, once loaded) kernels."""
+        kern = self.kernels
+        gen = kern.group.generation if self.formulation == "map" else 0
+        cached = getattr(self, "_assembly", None)
+        if cached is None or cached[0] != gen:
+            jint = kern.jac.function() if self.formulation == "map" else kern.jac.vm
+            cached = self._assembly = (gen, JacobianAssembly(self, jint))
+        return cached[1]
 
     @property
     def compiled(self) -> bool:
@@ -370,12 +386,27 @@ class Collocation:
         dg/dtheta dtheta from the numeric theta-derivative, :data:`TANGENT_NUMERIC`).  NaN where the
         Jacobian cannot be factorised.
         """
-        _, jac, dth = self.numeric()
+        num = self.numeric()
+        dth = num[2]
         dP = np.asarray(dP, float).ravel()
         nt = self.bvp.n_theta
         if TANGENT_NUMERIC and not np.any(dP[nt:]):
-            # only theta moves: dg/dtheta (the mapped theta-derivative kernel, compiled once loaded)
-            # times the step, then one sparse LU
+            if sparse_lu.available():
+                # only theta moves: dg/dtheta (the mapped theta-derivative kernel, compiled once
+                # loaded) times the step, then the solve on the LU of J at this point, which Newton's
+                # last iterate left when (w, P) is that solution in other scales (same_point)
+                same = self.same_point(w, P)
+                wj, Pj = same if same is not None else (np.asarray(w, float), np.asarray(P, float))
+                try:
+                    lu = self.factor_at(wj, Pj)
+                    if lu is None:
+                        return np.full(self.n_w, np.nan)
+                    rhs = as_csc(buffered(dth)(wj, Pj)[0], dth.size_out(0)) @ dP[:nt]
+                except RuntimeError:
+                    return np.full(self.n_w, np.nan)
+                dw = -lu.solve(rhs)
+                return dw if same is None else self._physical(dw, Pj) / self._scale_vector(P)
+            jac = num[1]
             if getattr(self, "_implicit", (None,))[0] is not jac:
                 wm, Pm, rm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par), ca.MX.sym("r", self.n_g)
                 self._implicit = (jac, ca.Function("implicit", [wm, Pm, rm], [-ca.solve(jac(wm, Pm)[0], rm, "csparse")]))
@@ -386,6 +417,7 @@ class Collocation:
                 return np.array(self._implicit[1](w, P, rhs)).ravel()
             except RuntimeError:
                 return np.full(self.n_w, np.nan)
+        jac = num[1]
         if getattr(self, "_tangent", (None,))[0] is not jac:
             # dg/dP dP by forward AD of the symbolic g (the kernels carry no derivatives), the
             # Jacobian from the numeric (compiled) one: the same operations as on the VM alone, so
@@ -400,10 +432,17 @@ class Collocation:
             return np.full(self.n_w, np.nan)
 
     def newton_correction(self, w, P):
-        """The Newton correction dw = -(dg/dw)^-1 g at (w, P) (csparse, on the numeric functions):
-        the error estimate of an iterate (Deuflhard's error-oriented test,
-        :meth:`~kinetic_bvp.bvp.newton.Workspace._small`).  NaN where the Jacobian cannot be
-        factorised."""
+        """The Newton correction dw = -(dg/dw)^-1 g at (w, P) (on the numeric functions and the LU of
+        :meth:`factor_at`; csparse without scipy): the error estimate of an iterate (Deuflhard's
+        error-oriented test, :meth:`~kinetic_bvp.bvp.newton.Workspace._small`).  NaN where the
+        Jacobian cannot be factorised."""
+        if sparse_lu.available():
+            try:
+                _, g = self.jacobian_at(w, P)
+                lu = self.factor_at(w, P)
+            except RuntimeError:
+                return np.full(self.n_w, np.nan)
+            return np.full(self.n_w, np.nan) if lu is None else -lu.solve(g)
         g, jac, _ = self.numeric()
         if getattr(self, "_correction", (None,))[0] is not jac:
             wm, Pm = ca.MX.sym("w", self.n_w), ca.MX.sym("P", self.n_par)
@@ -413,6 +452,70 @@ class Collocation:
             return np.array(self._correction[1](w, P)).ravel()
         except RuntimeError:       # NaN in the Jacobian (csparse asserts on it)
             return np.full(self.n_w, np.nan)
+
+    # -- the Jacobian at a point and its LU: computed once per point, shared by every client ----
+    def jacobian_at(self, w, P):
+        """(dg/dw as a scipy CSC matrix, g) at (w, P) from the numeric functions (:meth:`numeric`).
+        The last point evaluated is remembered with its LU (:meth:`factor_at`): Newton's iterations,
+        the predictor at the solution they reach, the acceptance tests and the algebraic error check
+        then evaluate and factorise J once per point.  Raises ``RuntimeError`` where the evaluation
+        fails."""
+        pt = self._point
+        if pt is not None and pt[2] is not None and np.array_equal(pt[0], w) and np.array_equal(pt[1], P):
+            return pt[2], pt[3]
+        self._point = None          # the old J and LU go first (70 MB at 10,000 intervals)
+        J, g = self.jacobian_assembly()(w, P)
+        self._point = [np.array(w, float), np.array(P, float), J, g, None]
+        return J, g
+
+    def residual_at(self, w, P) -> np.ndarray:
+        """g at (w, P): the remembered one at the last point evaluated, else one evaluation (which is
+        remembered without its Jacobian)."""
+        pt = self._point
+        if pt is not None and np.array_equal(pt[0], w) and np.array_equal(pt[1], P):
+            return pt[3]
+        g = np.asarray(buffered(self.numeric()[0])(w, P)[0], float).ravel()
+        self._point = [np.array(w, float), np.array(P, float), None, g, None]
+        return g
+
+    def factor_at(self, w, P):
+        """The sparse LU of dg/dw at (w, P) (:func:`~kinetic_bvp.bvp.sparse_lu.factorise`: None where
+        J is singular or not finite), computed once per point (:meth:`jacobian_at`)."""
+        self.jacobian_at(w, P)
+        pt = self._point
+        if pt[4] is None:
+            pt[4] = (sparse_lu.factorise(pt[2]),)
+        return pt[4][0]
+
+    def forget_point(self) -> None:
+        """Drop the remembered point, its Jacobian and LU (:meth:`jacobian_at`)."""
+        self._point = None
+
+    def _scale_vector(self, P) -> np.ndarray:
+        """The scale of every decision variable (x_scale per state at each node, p_scale) in P."""
+        nt, N, nx = self.bvp.n_theta, self.N, self.bvp.n_x
+        P = np.asarray(P, float)
+        return np.concatenate([np.tile(P[nt + N:nt + N + nx], N * (self.K + 1) + 1), P[nt + N + nx:]])
+
+    def _physical(self, w, P) -> np.ndarray:
+        return np.asarray(w, float) * self._scale_vector(P)
+
+    def same_point(self, w, P):
+        """The remembered (w*, P*) (:meth:`jacobian_at`) when (w, P) is the same physical point in
+        other variable scales: the same theta and mesh, the physical unknowns equal to within 8
+        rounding units.  Else None.  (The predictor re-encodes a solution in scales of its own values;
+        its Jacobian is then the one Newton's last iterate left, up to the diagonal scalings.)"""
+        pt = self._point
+        if pt is None:
+            return None
+        nt, N = self.bvp.n_theta, self.N
+        P = np.asarray(P, float)
+        if not np.array_equal(pt[1][:nt + N], P[:nt + N]):
+            return None
+        a, b = self._physical(pt[0], pt[1]), self._physical(w, P)
+        if np.all(np.abs(a - b) <= 8.0 * np.finfo(float).eps * np.maximum(np.abs(a), np.abs(b))):
+            return pt[0], pt[1]
+        return None
 
     def jac_g_fun(self):
         """CasADi function (w, P) -> (dg/dw, g), assembled from per-interval Jacobians.
@@ -439,7 +542,11 @@ class Collocation:
         cols_i = np.where(ck[None, :] < blk + nx, i * blk + ck[None, :],
                           N * blk + nx + (ck[None, :] - blk - nx)).ravel()
         order = np.lexsort((rows_i, cols_i))                         # column-major
-        sp_mid = ca.Sparsity.triplet(self.n_g, self.n_w, rows_i[order].tolist(), cols_i[order].tolist())
+        # the pattern from its compressed columns, one Python list at a time (CasADi takes lists;
+        # three lists of 1.56 million ints at once were a 170-MB peak at 10,000 intervals)
+        colind = np.searchsorted(cols_i[order], np.arange(self.n_w + 1)).tolist()
+        sp_mid = ca.Sparsity(self.n_g, self.n_w, colind, rows_i[order].tolist())
+        del colind
         assert sp_mid.nnz() == len(order)
         J_mid = ca.sparsity_cast(vals.nz[order.tolist()], sp_mid)
         # boundary rows: small, by AD of their own expressions
@@ -448,3 +555,81 @@ class Collocation:
         J = J_mid + ca.vertcat(Ja, type(Ja)(N * blk, self.n_w), Jb)
         return ca.Function("jac_g", [self.w_sym, self.P_sym], [J, ca.vertcat(ga, ca.vec(rmid), gb)])
 
+
+class NumericFunctions:
+    """The three numeric functions of :meth:`Collocation.numeric`, (g, jac_g, dg_dtheta), each built on
+    first access: indexing or unpacking like a tuple."""
+
+    def __init__(self, *makers):
+        self._makers = makers
+        self._built = [None] * len(makers)
+
+    def __getitem__(self, i):
+        if self._built[i] is None:
+            self._built[i] = self._makers[i]()
+        return self._built[i]
+
+    def __len__(self):
+        return len(self._makers)
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+
+class JacobianAssembly:
+    """(w, P) -> (dg/dw as a scipy CSC matrix, g): the same matrix as :meth:`Collocation.jac_g_fun`,
+    bit for bit, assembled in numpy.
+
+    One CasADi function evaluates the one-interval Jacobian blocks mapped over the intervals, the
+    residual and the boundary rows' Jacobians (through its buffers, :mod:`~kinetic_bvp.bvp.fastcall`);
+    one numpy gather with a permutation computed once per N puts their entries in the CSC order of
+    the block-banded pattern.  The CasADi gather does the same inside the graph, with a Sparsity and
+    an index vector of every nonzero built from Python lists and a work vector per step: 120 MB for
+    the function and 64 MB for its buffer at 10,000 intervals (1.56 million nonzeros), against
+    about 40 MB here.
+    """
+
+    def __init__(self, col: Collocation, jint: ca.Function):
+        Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = col._args
+        nx, N, blk, n_a = col.bvp.n_x, col.N, col.block, col.bvp.n_a
+        vals, rmid = jint.map(N)(Zcols, nxt, col.w_sym[N * blk + nx:], h.T, xs, ps, theta)
+        Ja, Jb = ca.jacobian(ga, col.w_sym), ca.jacobian(gb, col.w_sym)
+        f = ca.Function("jac_blocks", [col.w_sym, col.P_sym], [vals, ca.vertcat(ga, ca.vec(rmid), gb), Ja, Jb])
+        self.name = f.name()
+        self._f = f                  # kept alive with its buffer
+        self.buf, self._eval = f.buffer()
+        self.args = [np.zeros(col.n_w), np.zeros(col.n_par)]
+        self.res = [np.zeros(f.nnz_out(i)) for i in range(4)]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+        # global (row, column) of every entry, in the order of [Ja nonzeros, vals (block by block,
+        # column-major inside), Jb nonzeros]; then the CSC order of the whole
+        rk, ck = (np.asarray(v, np.int64) for v in jint.sparsity_out(0).get_triplet())
+        i = np.arange(N, dtype=np.int64)[:, None]
+        rows_mid = (n_a + i * blk + rk[None, :]).ravel()
+        cols_mid = np.where(ck[None, :] < blk + nx, i * blk + ck[None, :],
+                            N * blk + nx + (ck[None, :] - blk - nx)).ravel()
+        ra, ca_ = (np.asarray(v, np.int64) for v in f.sparsity_out(2).get_triplet())
+        rb, cb = (np.asarray(v, np.int64) for v in f.sparsity_out(3).get_triplet())
+        rows = np.concatenate([ra, rows_mid, n_a + N * blk + rb])
+        cols = np.concatenate([ca_, cols_mid, cb])
+        del rows_mid, cols_mid
+        self.order = np.lexsort((rows, cols))
+        self.indices = rows[self.order].astype(np.int32)
+        self.indptr = np.searchsorted(cols[self.order], np.arange(col.n_w + 1)).astype(np.int32)
+        self.shape = (col.n_g, col.n_w)
+        self.n_a_nz = len(ra)
+
+    def __call__(self, w, P):
+        import scipy.sparse as sps
+        self.args[0][:] = np.asarray(w, float).ravel()
+        self.args[1][:] = np.asarray(P, float).ravel()
+        self._eval()
+        if self.buf.ret():
+            raise RuntimeError(f"evaluation of CasADi function {self.name!r} failed (status {self.buf.ret()})")
+        vals, g, ja, jb = self.res
+        data = np.concatenate([ja, vals, jb])[self.order]
+        J = sps.csc_matrix((data, self.indices.copy(), self.indptr.copy()), shape=self.shape)
+        return J, g.copy()

@@ -83,26 +83,33 @@ def richardson_estimate(coarse: MeshFunction, fine: MeshFunction, n_sample: int 
     return scaled_error(coarse, fine, n_sample) / (1.0 - 2.0 ** -(K + 1))
 
 
-def algebraic_check(J, g):
-    """(||J^-1||_inf estimate, max |J^-1 g|) for the CasADi sparse Jacobian J and residual g of
-    the collocation system at a solution (scaled variables); (inf, inf) if J is singular.
+def algebraic_check(J, g, lu=None):
+    """(||J^-1||_inf estimate, max |J^-1 g|) for the sparse Jacobian J (CasADi or scipy) and residual
+    g of the collocation system at a solution (scaled variables); (inf, inf) if J is singular.
 
     J^-1 g is the next Newton correction: the error left by the algebraic solve, to first
     order.  The norm is Hager and Higham's estimate (scipy ``onenormest``) of ||J^-T||_1
-    on a sparse LU of J.  Without scipy (an optional dependency) the check is skipped: (NaN, 0).
+    on a sparse LU of J (``lu``: J's own, from :meth:`~kinetic_bvp.bvp.collocation.Collocation.factor_at`,
+    None for a singular J; else one is computed).  Without scipy (an optional dependency) the check
+    is skipped: (NaN, 0).
     """
     try:
         import scipy.sparse as sps
         import scipy.sparse.linalg as spla
     except ImportError:
         return math.nan, 0.0
-    r, c = J.sparsity().get_triplet()
-    A = sps.csc_matrix((np.array(J.nonzeros()).ravel(), (r, c)), shape=J.shape)
-    g = np.asarray(g, float).ravel()
-    try:
-        lu = spla.splu(A)
-    except RuntimeError:
+    if sps.issparse(J):
+        A = J
+    else:
+        r, c = J.sparsity().get_triplet()
+        A = sps.csc_matrix((np.array(J.nonzeros()).ravel(), (r, c)), shape=J.shape)
+        try:
+            lu = spla.splu(A)
+        except RuntimeError:
+            lu = None
+    if lu is None:
         return math.inf, math.inf
+    g = np.asarray(g, float).ravel()
     step = lu.solve(g)
     op = spla.LinearOperator(A.shape, matvec=lambda b: lu.solve(np.asarray(b, float).ravel(), trans="T"),
                              rmatvec=lambda b: lu.solve(np.asarray(b, float).ravel()), dtype=float)

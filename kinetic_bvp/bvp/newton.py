@@ -6,8 +6,10 @@ square collocation system on a mesh by the policy of :class:`SolvePolicy`:
 
 1. Variables are scaled by max(max |x_j|, ``scale_floor``) of the starting profile, unknown
    parameters by max(|p_k|, ``scale_floor``).
-2. CasADi's Newton rootfinder on the assembled block-banded Jacobian (sparse LU); if it fails and
-   N <= ``ipopt_max_intervals``, IPOPT on the same equations with the BVP's bounds (zero
+2. Newton's method (:func:`newton_iterations`: the iteration and line search of CasADi's ``newton``
+   rootfinder, on the assembled block-banded Jacobian and its sparse LU, :mod:`~kinetic_bvp.bvp.sparse_lu`,
+   shared with the predictor and the checks below; CasADi's rootfinder where scipy is missing); if it
+   fails and N <= ``ipopt_max_intervals``, IPOPT on the same equations with the BVP's bounds (zero
    objective, exact Hessian, MUMPS without its own scaling; ``max_wall_time`` from the caller's
    deadline when it has one).
 3. A solve is accepted on its residual, whichever method stopped: max |g| <= max(10
@@ -34,8 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import sparse_lu
 from .collocation import Collocation
 from .error import algebraic_check
+from .fastcall import buffered
 from .mesh import MeshFunction
 from .problem import BVP
 
@@ -64,6 +68,74 @@ def roundoff_floor(col: Collocation, P) -> float:
     (sum_r C_rj z_r)/h - f/x_scale, so 10 eps max_j sum_r |C_rj| / min h (|z| <= 1)."""
     h = np.asarray(P)[col.bvp.n_theta:col.bvp.n_theta + col.N]
     return 10.0 * np.finfo(float).eps * float(np.abs(col.C).sum(axis=0).max()) / float(h.min())
+
+
+#: Newton's step test (CasADi's ``abstolStep`` default): a correction with max |dw| at most this ends
+#: the iteration (the residual test of :meth:`Workspace._small` then decides)
+NEWTON_STEP_TOL = 1e-12
+
+
+def newton_iterations(col: Collocation, w0, P, abstol: float, max_iter: int, line_search: bool = True,
+                      step_tol: float = NEWTON_STEP_TOL):
+    """Newton's method on the collocation system g(w, P) = 0 from w0: (w, status, iterations, success).
+
+    The iteration of CasADi's ``newton`` rootfinder (casadi/solvers/newton.cpp), on the Jacobian and
+    LU of :meth:`~kinetic_bvp.bvp.collocation.Collocation.jacobian_at` / ``factor_at``: at each
+    iterate, stop if max |g| <= ``abstol``; else dw = J^-1 g, stop if max |dw| <= ``step_tol``; with
+    ``line_search``, halve alpha from 1 until max |g(w - alpha dw)| <= (1 - alpha / 2) max |g(w)|
+    (failure once alpha max |dw| <= ``step_tol``); at most ``max_iter`` iterates are evaluated.
+    Unlike CasADi's, the full step is evaluated with its Jacobian (the next iterate's, when the step
+    is taken, as it is near a solution), and the last iterate's J and LU stay with the collocation for
+    the predictor and the checks that follow.  ``success`` is the iteration's own claim; the
+    acceptance is the residual test of :meth:`Workspace._small`.
+    """
+    gcall = buffered(col.numeric()[0])
+    w = np.array(w0, float)
+    J, g = col.jacobian_at(w, P)
+    it = 0
+    while True:
+        if it >= max_iter:
+            return w, "max_iteration_reached", it, False
+        it += 1
+        if J is None:
+            J, g = col.jacobian_at(w, P)
+        if not np.all(np.isfinite(g)):
+            return w, f"non-finite residual (NaN or Inf) at iteration {it}", it, False
+        gmax = float(np.max(np.abs(g))) if g.size else 0.0
+        if gmax <= abstol:
+            return w, "success", it, True
+        lu = col.factor_at(w, P)
+        if lu is None:
+            return w, f"singular or non-finite Jacobian at iteration {it}", it, False
+        dw = lu.solve(g)
+        if not np.all(np.isfinite(dw)):
+            return w, f"non-finite Newton step at iteration {it}", it, False
+        smax = float(np.max(np.abs(dw)))
+        if smax <= step_tol:
+            return w, "success", it, True
+        if not line_search:
+            del lu
+            col.forget_point()
+            w, J = w - dw, None
+            continue
+        # this iterate's J and LU are done with: free them before the next Jacobian is made (at
+        # 10,000 intervals they are 70 MB; the line search needs dw alone)
+        del lu
+        J = None
+        col.forget_point()
+        alpha = 1.0
+        while True:
+            trial = w - alpha * dw
+            if alpha == 1.0:
+                Jt, gt = col.jacobian_at(trial, P)
+            else:
+                Jt, gt = None, np.asarray(gcall(trial, P)[0], float).ravel()
+            if float(np.max(np.abs(gt))) <= (1.0 - alpha / 2.0) * gmax:      # False on NaN
+                break
+            if alpha * smax <= step_tol:
+                return w, f"line search found no descent step at iteration {it}", it, False
+            alpha *= 0.5
+        w, g, J = trial, gt, Jt
 
 
 def wall_budget(deadline: float | None, time_limit: float | None) -> float | None:
@@ -95,6 +167,10 @@ class Workspace:
         self.deadline: float | None = None
         self._cols: dict[int, Collocation] = {}
         self.build_time_s = 0.0
+        #: the Newton iteration (col, w0, P, abstol, max_iter, line_search) -> (w, status, iterations,
+        #: success) of :meth:`solve_on_mesh`: :func:`newton_iterations` (replaceable, e.g. by a scripted
+        #: fake in tests of the acceptance rules)
+        self.newton = newton_iterations
 
     def collocation(self, n: int) -> Collocation:
         """The (cached) collocation NLP on n intervals."""
@@ -106,7 +182,11 @@ class Workspace:
 
     def algebraic_check(self, n: int, w, P):
         """(||J^-1||_inf estimate, max |J^-1 g|) at w (:func:`~kinetic_bvp.bvp.error.algebraic_check`)."""
-        g, jac, _ = self.collocation(n).numeric()
+        col = self.collocation(n)
+        if sparse_lu.available():
+            J, gv = col.jacobian_at(w, P)
+            return algebraic_check(J, gv, lu=col.factor_at(w, P))
+        g, jac, _ = col.numeric()
         J, gv = jac(w, P)
         return algebraic_check(J, gv)
 
@@ -181,9 +261,12 @@ class Workspace:
         if gmax <= max(10.0 * tol, roundoff_floor(col, P)):
             return True
         # the row-wise rounding floor, only where the plain test fails (it costs a Jacobian)
-        J = col.numeric()[1](w, P)[0]
-        r, c = (np.asarray(v, dtype=np.int64) for v in J.sparsity().get_triplet())
-        absJw = np.bincount(r, weights=np.abs(np.array(J.nonzeros(), float).ravel() * w[c]), minlength=col.n_g)
+        if sparse_lu.available():
+            absJw = abs(col.jacobian_at(w, P)[0]) @ np.abs(w)
+        else:
+            J = col.numeric()[1](w, P)[0]
+            r, c = (np.asarray(v, dtype=np.int64) for v in J.sparsity().get_triplet())
+            absJw = np.bincount(r, weights=np.abs(np.array(J.nonzeros(), float).ravel() * w[c]), minlength=col.n_g)
         floor = 10.0 * np.finfo(float).eps * absJw
         if bool(np.all(np.abs(g) <= np.maximum(10.0 * tol, floor))):
             return True
@@ -215,7 +298,17 @@ class Workspace:
     def _run(self, m, col, w0, P, lb, ub, max_iter: int | None = None, line_search: bool = True):
         """One Newton or IPOPT run: (w, g, ok, status, iterations). CasADi's messages are captured."""
         pol = self.policy
-        if m == "newton":
+        if m == "newton" and sparse_lu.available():
+            t0 = time.perf_counter()
+            try:
+                w, status, iters, _ = self.newton(col, w0, P, pol.newton_tol,
+                                                  int(max_iter or pol.newton_max_iter), line_search)
+            except RuntimeError as e:   # the evaluation itself failed
+                w, iters = np.full_like(w0, np.nan), 0
+                status = "error: " + (str(e).strip().splitlines() or ["?"])[-1][:200]
+            col.account(time.perf_counter() - t0)
+            rst = {"iter_count": iters}
+        elif m == "newton":             # without scipy: CasADi's rootfinder (csparse)
             opts = {"abstol": pol.newton_tol, "max_iter": int(max_iter or pol.newton_max_iter)}
             if not line_search:
                 opts["line_search"] = False
@@ -244,7 +337,7 @@ class Workspace:
                 rst = {"success": False, "iter_count": 0,
                        "return_status": "failed: " + (str(e).strip().splitlines() or ["?"])[-1][:200]}
             status = rst.get("return_status", "?")
-        g = np.array(col.numeric()[0](w, P)).ravel()
+        g = col.residual_at(w, P) if sparse_lu.available() else np.array(col.numeric()[0](w, P)).ravel()
         finite = bool(np.all(np.isfinite(g)))
         tol = pol.newton_tol if m == "newton" else max(pol.newton_tol, pol.ipopt_tol)
         small = finite and self._small(col, w, P, g, tol)

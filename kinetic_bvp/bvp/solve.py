@@ -266,6 +266,12 @@ def _start(ref: _Reformulated, x, y, a, b, tau):
     return MeshFunction(mesh, np.asarray(tau), vals[:, :-1], vals[:, -1])
 
 
+#: ||J^-1|| above which a collocation system counts as nearly singular (half the digits lost to
+#: rounding: eps ||J^-1|| >= sqrt(eps)); below it, an algebraic check that fails at the rounding
+#: floor reports status 7 (tol below rounding) rather than 5 (ill-conditioned)
+NEARLY_SINGULAR_NORM = 1.0 / math.sqrt(np.finfo(float).eps)
+
+
 def roundoff_floor(res: GenericResult) -> float:
     """Error that rounding alone leaves in the collocation solution, in the measure of ``tol``.
 
@@ -391,9 +397,12 @@ def solve_bvp(fun, bc, x, y, p=None, S=None, fun_jac=None, bc_jac=None, tol=1e-3
         p_out = p
     else:
         p_out = np.asarray(gen.p, float) if k else None
-    if status == 0:
+    # tol below the rounding floor: also where the algebraic check stopped the solve (status 5) with
+    # a Newton correction J^-1 g that is itself below the floor on a system that is not nearly
+    # singular (||J^-1|| <= NEARLY_SINGULAR_NORM): rounding, not ill-conditioning, is what stops it
+    if status == 0 or (gen.status == 5 and gen.inverse_jacobian_norm <= NEARLY_SINGULAR_NORM):
         floor = ROUNDOFF_SAFETY * roundoff_floor(gen)
-        if tol < floor:
+        if tol < floor and (status == 0 or gen.algebraic_error <= floor):
             status = 7
             message = (f"{STATUS_MESSAGES[7]} The rounding floor of this discretisation is about "
                        f"{floor:.2g} (eps * ||J^-1|| with ||J^-1|| ~ {gen.inverse_jacobian_norm:.3g}, "

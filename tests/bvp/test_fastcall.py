@@ -68,12 +68,16 @@ def test_a_changed_output_does_not_change_the_next_one():
 def test_the_cache_lets_a_dead_function_go():
     import gc
     from kinetic_bvp.bvp import fastcall
+    import weakref
     f = _function()
     buffered(f)
-    n = len(fastcall._CALLS)
+    assert f in fastcall._CALLS
+    alive = weakref.ref(f)
     del f
     gc.collect()
-    assert len(fastcall._CALLS) == n - 1
+    # the function itself is gone (the cache held it weakly); counting the cache's entries instead
+    # was flaky: other tests' dead functions go in the same collection
+    assert alive() is None
 
 
 def test_a_one_column_dense_output_is_a_matrix_again():

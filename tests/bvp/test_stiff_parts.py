@@ -444,16 +444,17 @@ def test_problem_repr_does_not_change_with_the_cached_bvp():
 
 def test_a_non_finite_residual_is_called_so():
     """The halved-mesh solve of test_failed_halved_mesh_is_status_2 meets NaN in f. CasADi's
-    Newton reports success from there: the attempt must say the residual is not finite (it said
-    'residual too large' before), and no attempt may show stale stats (an IPOPT call that raises
-    used to print 'Unset (-68396624 iterations)')."""
+    Newton reported success from there: the attempt must say the residual is not finite (it said
+    'residual too large' once, then 'success (but the residual is not finite)'; the package's own
+    Newton names it), and no attempt may show stale stats (an IPOPT call that raises used to print
+    'Unset (-68396624 iterations)')."""
     ts = 0.125 + 0.125 * TAU3[1]
     bvp = BVP(n_x=2, n_p=0, n_theta=1,
               f=lambda x, p, th: [1.0 + 1e-30 * ca.sqrt(ca.fabs(x[1] - ts) - 0.003), 1.0],
               bc_a=lambda x, p, th: [x[0], x[1]], bc_b=lambda x, p, th: [])
     res = solve_generic(bvp, lambda t: np.vstack([t, t]), 1e-6, [1.0], n_intervals=4, redistribute_passes=0)
     assert res.status == 2
-    assert "newton: success (but the residual is not finite)" in res.message, res.message
+    assert "newton: non-finite residual (NaN or Inf) at iteration 1" in res.message, res.message
     assert "Unset" not in res.message and "(-" not in res.message, res.message
 
 

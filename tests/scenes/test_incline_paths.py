@@ -355,6 +355,36 @@ def test_the_second_pass_runs_only_where_the_first_skipped_a_retry(monkeypatch, 
     assert leg.skipped == n * skipped
 
 
+def test_a_junction_whose_topology_does_not_go_on_is_followed_by_the_fold_search(monkeypatch):
+    # where the junction located ahead cannot be passed (past_junction finds no solution of the
+    # other topology beyond it), the branch may end before it, at a fold of this family: walk_leg
+    # then looks for that fold (locate_end with junction=False) and ends the leg there
+    from types import SimpleNamespace
+    from kinetic_bvp.scenes.incline import exact
+    state = (None, None, {"labels": (2, 0), "pin": True})
+
+    def fake_continue(here, target, min_step, verify, retry_remedies):
+        return None, SimpleNamespace(steps=3, reached=0.5, status="step too small", remedies_skipped=0, state=state)
+    th = theta_vector(25.0, 10.0, *MAT)
+    monkeypatch.setattr(exact, "stacked_solution", lambda solver, theta, *a: SimpleNamespace(theta=np.asarray(theta)))
+    junction = SimpleNamespace(kind="junction", layer=("family", 1.0), vanishing=None, pinned=True, value=0.43)
+    fold = SimpleNamespace(kind="fold", layer=None, vanishing=None, pinned=True, value=0.42)
+    asked = []
+
+    def fake_locate(solver, st, t, k, value, allow_edge=True, junction=True):
+        asked.append(junction)
+        return globals_junction if junction else fold
+    globals_junction = junction
+    monkeypatch.setattr(paths, "locate_end", fake_locate)
+    monkeypatch.setattr(paths, "past_junction", lambda solver, end, value: None)
+    for name in ("depth_divergence", "arclength_end"):
+        monkeypatch.setattr(paths, name, lambda *a, **k: None)
+    solver = SimpleNamespace(continue_exact=fake_continue, _deadline=None)
+    leg = paths.walk_leg(solver, SimpleNamespace(theta=th, H=10.0), P.inclination_rad, math.radians(26.0))
+    assert asked[:2] == [True, False]
+    assert leg.end is fold and leg.status.startswith("ends at 0.42")
+
+
 @pytest.mark.parametrize("shape", ["divergence", "fold"])
 def test_a_depth_that_runs_into_a_fold_is_not_called_a_divergence(monkeypatch, shape):
     # depth_divergence fits D = H / (dH/dlambda) linearly: a divergence H = C (lambda* - lambda)^-1

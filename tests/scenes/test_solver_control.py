@@ -220,21 +220,25 @@ def test_ipopt_budget_is_capped_and_zero_near_the_deadline(sv, clock, monkeypatc
 # ---------------------------------------------------------------------------
 # Newton's result test and the IPOPT call, on a fake collocation
 # ---------------------------------------------------------------------------
-class FakeRoot:
-    def __init__(self, w=None, st=None, exc=None):
-        self.w, self.st, self.exc = w, st, exc
+class FakeNewton:
+    """Workspace.newton (newton.newton_iterations) scripted: (w, status, iterations, success), or an
+    exception; records the calls."""
 
-    def __call__(self, *a, **k):
+    def __init__(self, w=None, result=("success", 4, True), exc=None):
+        self.w, self.result, self.exc = w, result, exc
+        self.calls = []
+
+    def __call__(self, col, w0, P, abstol, max_iter, line_search=True):
+        self.calls.append({"abstol": abstol, "max_iter": max_iter, "line_search": line_search})
         if self.exc is not None:
             raise self.exc
-        return np.asarray(self.w, float)[:, None]
-
-    def stats(self):
-        return self.st
+        status, iters, ok = self.result
+        return np.asarray(self.w, float), status, iters, ok
 
 
 class FakeCol:
-    """What _run reads of a Collocation: a solver, g, N, the matrix C and n_theta."""
+    """What _run reads of a Collocation: g and its Jacobian at a point, N, the matrix C, n_theta and
+    (for IPOPT) a solver."""
 
     def __init__(self, g, h_min=0.1, rf=None):
         self.bvp = types.SimpleNamespace(n_theta=2)
@@ -250,18 +254,17 @@ class FakeCol:
         self.calls.append((kind, dict(options)))
         return self.rf
 
-    def g_fun(self, w, P):
+    def residual_at(self, w, P):
         return self.g if np.all(np.isfinite(w)) else np.full(self.n_g, np.nan)
 
-    def jacobian_function(self):
+    def jacobian(self):
         """dg/dw = 0: the row-wise rounding floor 10 eps |J| |w| is 0, so only the documented
         floor 10 eps max_j sum_r |C_rj| / min h is tested here."""
-        return lambda w, P: __import__("casadi").DM(self.n_g, len(w))
+        return np.zeros((self.n_g, 3))
 
-    def numeric(self):
-        """(g, (w, P) -> (dg/dw, g), dg/dtheta) as Collocation.numeric gives them."""
-        jac = self.jacobian_function()
-        return self.g_fun, lambda w, P: (jac(w, P), self.g_fun(w, P)), None
+    def jacobian_at(self, w, P):
+        import scipy.sparse as sps
+        return sps.csc_matrix(self.jacobian()), self.residual_at(w, P)
 
     def account(self, seconds):
         """Collocation.account: VM time counted towards compiling (nothing to compile here)."""
@@ -276,10 +279,15 @@ LB, UB = np.zeros(3), np.ones(3)
 INSIDE = np.array([0.2, 0.5, 0.9])
 
 
-def run_newton(sv, g, w=INSIDE, rst=None, h_min=0.1, exc=None):
-    rst = rst if rst is not None else {"success": True, "return_status": "success", "iter_count": 4}
-    col = FakeCol(g, h_min, FakeRoot(w, rst, exc))
-    return sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB), col
+def run_newton(sv, g, w=INSIDE, result=("success", 4, True), h_min=0.1, exc=None, col=None):
+    col = col if col is not None else FakeCol(g, h_min)
+    fake = FakeNewton(w, result, exc)
+    old, sv.workspace.newton = sv.workspace.newton, fake
+    try:
+        out = sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB)
+    finally:
+        sv.workspace.newton = old
+    return out, fake
 
 
 def floor(h_min):
@@ -289,9 +297,9 @@ def floor(h_min):
 
 def test_newton_residual_limit_is_inclusive(sv):
     lim = 10 * 1e-10                         # 10 ipopt_tol (the floor is 3e-14 here)
-    (w, g, ok, status, iters), col = run_newton(sv, [lim, -0.5 * lim])
+    (w, g, ok, status, iters), fake = run_newton(sv, [lim, -0.5 * lim])
     assert ok and status == "success" and iters == 4 and np.array_equal(w, INSIDE)
-    assert col.calls[0][0] == "newton" and col.calls[0][1]["abstol"] == 1e-10
+    assert fake.calls[0]["abstol"] == 1e-10
     (_, _, ok, status, _), _ = run_newton(sv, [1.01 * lim, 0.0])
     assert not ok and status == "residual too large"
 
@@ -306,11 +314,10 @@ def test_newton_residual_limit_is_the_round_off_floor_when_larger(sv):
 class RowScaledCol(FakeCol):
     """A fake collocation whose Jacobian has 1e12 entries in its first row (a 1/eps coefficient)."""
 
-    def jacobian_function(self):
-        import casadi as ca
+    def jacobian(self):
         J = np.zeros((self.n_g, 3))
         J[0, :] = 1e12
-        return lambda w, P: ca.DM(J)
+        return J
 
 
 def test_newton_accepts_a_residual_at_the_row_wise_rounding_floor(sv):
@@ -318,14 +325,11 @@ def test_newton_accepts_a_residual_at_the_row_wise_rounding_floor(sv):
     # 10 eps (|J| |w|)_i.  Row 0: |J||w| = 1e12 (0.2 + 0.5 + 0.9), floor 3.6e-3 > 1e-6: accepted;
     # row 1 (J = 0) must still meet 10 tol (mutants: the floor without |w|, or without 10 eps)
     floor0 = 10 * np.finfo(float).eps * 1e12 * INSIDE.sum()
-    col = RowScaledCol([0.9 * floor0, 0.0], 0.1, FakeRoot(INSIDE, {"success": False, "return_status": "x",
-                                                                     "iter_count": 5}))
-    w, g, ok, status, _ = sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB)
-    assert ok and status == "success"
-    col = RowScaledCol([1.1 * floor0, 0.0], 0.1, FakeRoot(INSIDE, {"success": True, "iter_count": 5}))
-    assert not sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB)[2]
-    col = RowScaledCol([0.0, 1e-8], 0.1, FakeRoot(INSIDE, {"success": True, "iter_count": 5}))
-    assert not sv.workspace._run("newton", col, np.full(3, 0.5), col.P, LB, UB)[2]     # row 1: 1e-8 > 1e-9
+    out, _ = run_newton(sv, None, col=RowScaledCol([0.9 * floor0, 0.0], 0.1),
+                        result=("max_iteration_reached", 5, False))
+    assert out[2] and out[3] == "success"
+    assert not run_newton(sv, None, col=RowScaledCol([1.1 * floor0, 0.0], 0.1))[0][2]
+    assert not run_newton(sv, None, col=RowScaledCol([0.0, 1e-8], 0.1))[0][2]     # row 1: 1e-8 > 1e-9
 
 
 def test_newton_result_inside_the_bounds_up_to_1e12(sv):
@@ -338,18 +342,22 @@ def test_newton_result_inside_the_bounds_up_to_1e12(sv):
 
 
 def test_newton_status_when_it_fails(sv):
+    # the iteration's own status is reported as it is, with its iteration count; a claim of success
+    # that the residual does not bear out is "residual too large"
     big = [1.0]
-    rst = {"success": False, "return_status": "Maximum_Iterations_Exceeded", "iter_count": 20}
-    assert run_newton(sv, big, rst=rst)[0][2:] == (False, "Maximum_Iterations_Exceeded", 20)
-    rst = {"success": False, "return_status": "", "iter_count": 3}
-    assert run_newton(sv, big, rst=rst)[0][2:] == (False, "stopped", 3)
-    rst = {"success": False}
-    assert run_newton(sv, big, rst=rst)[0][2:] == (False, "?", -1)
+    out = run_newton(sv, big, result=("max_iteration_reached", 20, False))[0]
+    assert out[2:] == (False, "max_iteration_reached", 20)
+    out = run_newton(sv, big, result=("line search found no descent step at iteration 3", 3, False))[0]
+    assert out[2:] == (False, "line search found no descent step at iteration 3", 3)
+    assert run_newton(sv, big, result=("success", 2, True))[0][2:] == (False, "residual too large", 2)
+    nan = [math.nan]
+    assert run_newton(sv, nan, result=("success", 2, True))[0][2:] == \
+        (False, "success (but the residual is not finite)", 2)
 
 
 def test_newton_exception_reports_the_last_line_of_the_error(sv):
     exc = RuntimeError(".../casadi/core/function.cpp:1401: Error in Function::call\n"
-                       "  at rootfinder.cpp:83\nnewton: the residual is NaN at the start  ")
+                       "  at jac_blocks\nnewton: the residual is NaN at the start  ")
     (w, g, ok, status, iters), _ = run_newton(sv, [0.0], exc=exc)
     assert not ok and iters == 0 and np.all(np.isnan(w))
     assert status == "error: newton: the residual is NaN at the start"

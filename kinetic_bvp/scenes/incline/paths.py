@@ -222,7 +222,7 @@ def _fold_at(ws, fun, p, th, k: int):
         return None
 
 
-def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True) -> End | None:
+def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True, junction: bool = True) -> End | None:
     """The end of the branch through ``state`` = (fun, p, info) at ``th`` in the direction of
     theta[k] = ``value``, if one lies ahead, before ``value``: the junction where a pinned base's
     dense weight reaches 0 and the family with a collisional base layer starting there runs back
@@ -230,7 +230,8 @@ def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True)
     (:func:`~kinetic_bvp.bvp.arclength.locate_fold`).  None if neither is located ahead (a
     junction through which the branch goes on in the other topology is not an end).  ``allow_edge``:
     look for an edge (:func:`topology_edge`) too, only where the walk stopped with its finest step
-    (a coarse walk also stops at changes of segments it would pass with shorter steps)."""
+    (a coarse walk also stops at changes of segments it would pass with shorter steps).  ``junction``
+    False: the fold (and edge) only, for a junction already located whose topology did not go on."""
     fun, p, info = state
     labels, pin = tuple(info["labels"]), bool(info["pin"])
     lam0, direction = float(th[k]), np.sign(value - float(th[k]))
@@ -246,7 +247,7 @@ def locate_end(solver, state, th, k: int, value: float, allow_edge: bool = True)
         return _fold_at(ws, fun, p, th, k)
 
     kind = None
-    if pin:
+    if pin and junction:
         j = locate("junction", fun, p, th)
         if j.converged and ahead(float(j.lam)):
             thj = _leg_theta(th, k, float(j.lam))
@@ -666,7 +667,10 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
         if end is not None and end.layer is not None:       # not an end: the layer family goes on
             past = past_junction(solver, end, value) if _depth < 4 else None
             if past is None:
-                end = None
+                # the junction's topology does not go on: the located junction may lie beyond a fold
+                # of this family, where the branch ends first (stress-run case c0483: a junction
+                # 2.8e-3 rad ahead, past the vanishing fold 1e-5 rad ahead that ends the branch)
+                end = locate_end(solver, walk.state, th, k, value, allow_edge=ms == MIN_STEPS[-1], junction=False)
             else:
                 _walk_on(solver, leg, end, past, value, verify, _depth, "a segment appears or vanishes", second_pass)
                 break
