@@ -435,3 +435,34 @@ def test_a_depth_that_runs_into_a_fold_is_not_called_a_divergence(monkeypatch, s
         assert end.value == pytest.approx(lam_end, abs=1e-6) and end.exponent == pytest.approx(1.0, abs=1e-3)
     else:
         assert end is None
+
+
+@pytest.mark.parametrize("C, n_final", [(1e-2, 50), (1e3, 200), (1e5, 800), (1e6, 1600)])
+def test_an_end_that_moves_on_halving_is_located_on_finer_meshes(monkeypatch, C, n_final):
+    # _accurate: once the defect is met, the end is located on the mesh halved, and halved again while
+    # it moves by more than END_CHANGE_RTOL relative (c0092: a fold in hold-up moving 3e-5 on 50
+    # intervals was reported as located); a fake end whose value on N intervals is
+    # 23.748 (1 + C N^-4) (order 2K = 4 at K = 2), so the change on halving is known in closed form
+    from types import SimpleNamespace
+    monkeypatch.setattr(paths, "relative_defect", lambda fun, f, scale: (np.zeros(fun.N), None))
+    monkeypatch.setattr(paths, "_resampled", lambda ws, fun, mesh: SimpleNamespace(N=len(mesh) - 1, mesh=mesh))
+
+    def lam(n):
+        return 23.748 * (1.0 + C * float(n) ** -4)
+
+    def locate(fun, p, t):
+        return SimpleNamespace(lam=lam(fun.N), fun=fun, p=p, converged=True)
+    solver = SimpleNamespace(numerics=SimpleNamespace(defect_tol=1e-3, degree=2, max_intervals=2000))
+    ws = SimpleNamespace(bvp=SimpleNamespace(n_x=1), rhs=None)
+    start = locate(SimpleNamespace(N=50, mesh=np.linspace(0, 1, 51)), None, None)
+    th = theta_vector(25.0, 23.748, *MAT)
+    j, n, change = paths._accurate(solver, ws, locate, start, th, P.holdup, None)
+    assert n == n_final == j.fun.N
+    if 2 * n <= 2000:           # met: the change of this mesh's end when it is halved
+        assert change == pytest.approx(abs(lam(2 * n) - lam(n)), rel=1e-9)
+        assert change <= paths.END_CHANGE_RTOL * j.lam
+    else:                       # max_intervals first: the last change measured, reported as it is
+        assert change == pytest.approx(abs(lam(n) - lam(n // 2)), rel=1e-9)
+        assert change > paths.END_CHANGE_RTOL * j.lam
+    if n > 50:                  # the coarser mesh before it did move by more
+        assert abs(lam(n) - lam(n // 2)) > paths.END_CHANGE_RTOL * lam(n // 2)

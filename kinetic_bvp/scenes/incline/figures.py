@@ -5,14 +5,19 @@ Only converged, verified solutions are ever plotted.
 from __future__ import annotations
 
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from ...io import files as io
+from ...physics import reference as ref
 
-from ...io import files as io  # noqa: E402
-from ...physics import reference as ref  # noqa: E402
+
+def _subplots(*args, figsize, **kw):
+    """(figure, axes) as ``pyplot.subplots`` gives them, on a bare ``Figure`` (saved through the Agg
+    canvas): pyplot's import and backend machinery were 0.3-0.6 s of a ``kinetic-bvp run`` process
+    (issue 16, Fig. 1 end to end), and no figure here is ever shown."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kw)
 
 STYLES = {22.0: ("-.", "^", "tab:green"), 25.0: ("--", "s", "tab:orange"), 28.0: ("-", "o", "tab:blue")}
 
@@ -22,7 +27,7 @@ def profile_figure(sol, path):
     if not sol.converged:
         raise ValueError("refusing to plot an unconverged solution")
     pr = sol.profiles
-    fig, ax = plt.subplots(1, 4, figsize=(12, 3.6), sharey=True)
+    fig, ax = _subplots(1, 4, figsize=(12, 3.6), sharey=True)
     y = pr["y_over_d"]
     for a, key, lab in zip(ax, ("u", "nu", "T", "L_over_d"),
                            (r"$u/(gd)^{1/2}$", r"$\nu$", r"$T/(gd)$", r"$L/d$")):
@@ -34,7 +39,6 @@ def profile_figure(sol, path):
                  f"U/(gd)^1/2 = {sol.U:.4g}")
     fig.tight_layout()
     io.atomic_savefig(fig, path, dpi=90)
-    plt.close(fig)
 
 
 def _style(angle):
@@ -45,7 +49,7 @@ def _style(angle):
 
 def figure1(solutions_by_angle: dict, path):
     """Fig. 1: U/(g d)^1/2 vs H/d, model lines and Pouliquen's flow rule (symbols)."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = _subplots(figsize=(6, 4.5))
     for angle, sols in sorted(solutions_by_angle.items()):
         ok = sorted([s for s in sols if s.converged], key=lambda s: s.H)
         if not ok:
@@ -64,14 +68,13 @@ def figure1(solutions_by_angle: dict, path):
     ax.legend(fontsize=7)
     fig.tight_layout()
     io.atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def figure2(solutions_by_angle: dict, path, per_angle: int = 4):
     """Fig. 2: nu vs y/d for several depths at each angle."""
     angles = sorted(solutions_by_angle)
-    fig, axes = plt.subplots(1, len(angles), figsize=(4 * len(angles), 4.2), sharex=True)
+    fig, axes = _subplots(1, len(angles), figsize=(4 * len(angles), 4.2), sharex=True)
     axes = np.atleast_1d(axes)
     for ax, angle in zip(axes, angles):
         ok = sorted([s for s in solutions_by_angle[angle] if s.converged], key=lambda s: s.H)
@@ -89,7 +92,6 @@ def figure2(solutions_by_angle: dict, path, per_angle: int = 4):
     fig.suptitle("Fig. 2: volume fraction profiles")
     fig.tight_layout()
     io.atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -99,7 +101,7 @@ def overview_figure(solutions, path, title: str = ""):
     ok = sorted([s for s in solutions if s.converged], key=lambda s: (s.inclination_deg, s.holdup))
     if not ok:
         raise ValueError("refusing to draw an overview without a converged solution")
-    fig, ax = plt.subplots(1, 3, figsize=(11, 3.8), sharey=False)
+    fig, ax = _subplots(1, 3, figsize=(11, 3.8), sharey=False)
     for s in ok:
         pr = s.profiles
         lab = f"{s.inclination_deg:g} deg, hold-up {s.holdup:g}"
@@ -112,8 +114,9 @@ def overview_figure(solutions, path, title: str = ""):
     if len(ok) <= 12:
         ax[0].legend(fontsize=7)
     fig.suptitle(f"{title}: {len(ok)} converged case(s)" if title else f"{len(ok)} converged case(s)")
-    fig.tight_layout()
+    # fixed margins for this fixed layout: tight_layout measured every text's extent, 0.35 s of the
+    # 0.8 s this figure took in each Fig. 1 process
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.14, top=0.89, wspace=0.2)
     io.atomic_savefig(fig, path, dpi=90)
-    plt.close(fig)
     return path
 

@@ -582,11 +582,17 @@ def past_vanishing(solver, end: End, value: float):
     return stacked_solution(solver, end.theta, labels, f2, p2, False, dict(st))
 
 
+#: a located end (fold, junction) moves by at most this, relative, when its mesh is halved
+#: (:func:`_accurate`; issue 15: folds to 1e-6 relative)
+END_CHANGE_RTOL = 1e-6
+
+
 def _accurate(solver, ws, locate, j, th, k: int, x_scale, max_passes: int = 4):
     """The located end ``j`` again on a mesh fitted to it (its defect equidistributed until below
     numerics.defect_tol; the walk's meshes are only refitted at path_defect_factor times that),
-    then on that mesh halved: (the end on the fitted mesh, its intervals, |change on halving|);
-    (None, ...) if it is lost on the way."""
+    then on that mesh halved, and halved again while the end moves by more than
+    :data:`END_CHANGE_RTOL` (up to numerics.max_intervals): (the end on the last mesh whose halving
+    moved it by at most that, its intervals, |change on halving|); (None, ...) if it is lost on the way."""
     nm = solver.numerics
     scale = np.ones(1) if x_scale is None else np.asarray(x_scale, float).reshape(-1)
     if scale.size not in (1, ws.bvp.n_x):
@@ -606,11 +612,18 @@ def _accurate(solver, ws, locate, j, th, k: int, x_scale, max_passes: int = 4):
         if j2 is None or not j2.converged:
             return None, 0, math.nan
         j = j2
-    if 2 * j.fun.N > nm.max_intervals:
-        return j, j.fun.N, math.nan
-    j2 = locate(_resampled(ws, j.fun, halved(j.fun.mesh)), j.p, _leg_theta(th, k, float(j.lam)))
-    change = abs(float(j2.lam) - float(j.lam)) if j2 is not None and j2.converged else math.nan
-    return j, j.fun.N, change
+    change = math.nan
+    while True:
+        if 2 * j.fun.N > nm.max_intervals:       # the change on the last halving, if any, as it was
+            return j, j.fun.N, change
+        j2 = locate(_resampled(ws, j.fun, halved(j.fun.mesh)), j.p, _leg_theta(th, k, float(j.lam)))
+        change = abs(float(j2.lam) - float(j.lam)) if j2 is not None and j2.converged else math.nan
+        if not (change > END_CHANGE_RTOL * abs(float(j.lam))):     # met, or the halved mesh lost it (NaN)
+            return j, j.fun.N, change
+        # the defect is met but the end still moves by more than END_CHANGE_RTOL when the mesh is
+        # halved (stress-run case c0092, a fold in hold-up at 23.748 moving 3.0e-5 on 50 intervals):
+        # go on from the halved mesh (what was measured there is its change against the coarser)
+        j = j2
 
 
 #: the smallest steps (fractions of a leg) of the successive attempts of a leg: a short walk
