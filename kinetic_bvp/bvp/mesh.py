@@ -75,6 +75,18 @@ def _lagrange_coefficients(tau: tuple, derivative: bool) -> tuple:
     return tuple(out)
 
 
+def gauss_legendre(n: int):
+    """Gauss-Legendre points and weights on [-1, 1] (numpy's ``leggauss``, computed once per n:
+    it was 0.3 ms a call, four calls in every incline solution's profiles).  Fresh copies."""
+    x, w = _gauss_legendre(int(n))
+    return x.copy(), w.copy()
+
+
+@functools.lru_cache(maxsize=32)
+def _gauss_legendre(n: int):
+    return np.polynomial.legendre.leggauss(n)
+
+
 def mesh_nodes(mesh: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """Node abscissae of a mesh, interval by interval (start and collocation points), then t = 1."""
     mesh = np.asarray(mesh, float)

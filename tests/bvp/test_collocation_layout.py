@@ -129,3 +129,18 @@ def test_default_names_and_the_build_time():
     c = Collocation(b, 4, 2, "legendre")
     assert 0.0 < c.build_time <= time.perf_counter() - t0
     assert c.column_labels()[-1] == ("p0", -1, -1)
+
+
+def test_gauss_legendre_is_numpys_and_hands_out_copies():
+    # the cached quadrature (mesh.gauss_legendre): numpy's nodes and weights, integrating x^(2n-1)
+    # exactly, and a caller that writes into its arrays cannot change the next caller's
+    import numpy as np
+    from kinetic_bvp.bvp.mesh import gauss_legendre
+    for n in (1, 4, 6):
+        x, w = gauss_legendre(n)
+        xr, wr = np.polynomial.legendre.leggauss(n)
+        assert np.array_equal(x, xr) and np.array_equal(w, wr)
+        assert abs(np.sum(w * x ** (2 * n - 2)) - 2.0 / (2 * n - 1)) < 1e-14
+        x[:] = 0.0
+        w[:] = 0.0
+        assert np.array_equal(gauss_legendre(n)[0], xr) and np.array_equal(gauss_legendre(n)[1], wr)

@@ -39,7 +39,7 @@ import numpy as np
 
 from ...physics import model as mdl
 from ...bvp.collocation import Collocation
-from ...bvp.mesh import lagrange_basis
+from ...bvp.mesh import gauss_legendre, lagrange_basis
 from ...physics.constitutive import effective_restitution
 
 #: Integral quantities whose derivatives are reported, as named in summary.json.
@@ -60,7 +60,7 @@ def depth_integrals(col: Collocation, w, h, xs, ps, nu_singular: float, transfor
     ``h`` (interval lengths), ``xs`` (state scales) and ``ps`` (scale of H) may be numbers or symbols.
     """
     nx, N, K = col.bvp.n_x, col.N, col.K
-    xg, wg = np.polynomial.legendre.leggauss(K + 3)
+    xg, wg = gauss_legendre(K + 3)
     basis = ca.DM(lagrange_basis(col.tau, 0.5 * (xg + 1.0)))          # ns x (K+1)
     wq = ca.DM(0.5 * wg).T                                             # 1 x ns
     Z = ca.reshape(w[:N * col.block], nx, N * (K + 1))
@@ -92,7 +92,7 @@ def velocity_segments(col: Collocation, w, h, xs, ps=None):
     segments of L_j times the integral of u_j over the interval in s; linear in w on one mesh."""
     nx, N, K = col.bvp.n_x, col.N, col.K
     m = nx // 6
-    xg, wg = np.polynomial.legendre.leggauss(K + 3)
+    xg, wg = gauss_legendre(K + 3)
     qw = ca.DM((0.5 * wg) @ lagrange_basis(col.tau, 0.5 * (xg + 1.0))).T    # 1 x (K+1) weights
     Z = ca.reshape(w[:N * col.block], nx, N * (K + 1))
     if m == 1:

@@ -8,7 +8,7 @@ import numpy as np
 
 from . import problem as inc
 from ...physics import model as mdl
-from ...bvp.mesh import MeshFunction
+from ...bvp.mesh import MeshFunction, gauss_legendre
 from ...bvp.verify import reintegration_mismatch
 from ...status import Status
 
@@ -180,7 +180,7 @@ class Solution:
         """
         opts = self.options
         tr = self.numerics.transformed
-        xg, wg = np.polynomial.legendre.leggauss(self.fun.K + 3)
+        xg, wg = gauss_legendre(self.fun.K + 3)
         s = 0.5 * (xg + 1.0)
         vals = self.fun.evaluate_local(s)                    # nx x N x ns
         nx, N, ns = vals.shape
