@@ -27,7 +27,7 @@ a spike where a large component crosses zero (T9's y' ~ 1e6 does, at x = 0).
 1. **Collocation solve on a mesh.**  The square system of
    :class:`~kinetic_bvp.bvp.collocation.Collocation` (mesh and variable scales
    are NLP parameters: one build per number of intervals N) is solved by the
-   policy of :mod:`kinetic_bvp.bvp.newton`: CasADi's Newton rootfinder; if
+   policy of :mod:`kinetic_bvp.bvp.newton`: Newton on one shared sparse LU; if
    Newton fails and N <= ``ipopt_max_intervals``, IPOPT (zero objective, the
    same equations, the BVP's bounds).  Variables are scaled by max(1, max |x_j|)
    of the starting profile.

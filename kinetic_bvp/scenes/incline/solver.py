@@ -159,8 +159,8 @@ class InclineSolver:
     def solve_on_mesh(self, theta, mesh, start: MeshFunction, H0: float, method: str = "auto"):
         """One solve of the collocation system on ``mesh`` from ``start`` (solver variables).
 
-        ``method``: "ipopt" (the NLP with bounds), "newton" (CasADi's Newton
-        rootfinder on the same square system: no bounds, no globalisation, fast
+        ``method``: "ipopt" (the NLP with bounds), "newton" (Newton's method,
+        :func:`~kinetic_bvp.bvp.newton.newton_iterations`, on the same square system: no bounds, fast
         from a good start) or "auto" (Newton first, IPOPT if Newton fails or
         leaves the physical range); the policy is :mod:`kinetic_bvp.bvp.newton`'s.
         Returns (fun, H, stats).
