@@ -24,6 +24,11 @@ Rows (ratios > 1: kinetic_bvp faster):
    work-precision line by log-log interpolation between the two runs that bracket it (the fastest run
    when every run is more accurate: :func:`at_error`).  True error:
    max over y, y' of max |y_h - y| / (1 + max |y|) on 2001 points.
+5. **scale** -- the Newton path's warm re-solve at 3,000 and 10,000 intervals (growth of the time per
+   iteration against the growth of the size, and the peak memory at 10,000), and the IPOPT path's
+   peak memory at 10,000 over its build and first iteration (its factorisations are all the same
+   size; the whole solve takes 60-110 s more: ``work_precision.py --sections scaling``).  Each size in
+   its own process (``work_precision.SCALING_CHILD``), the peak as ``ru_maxrss``.
 
 Times are minima over ``--repeats`` runs after one untimed run, except the cold rows (one run, a
 fresh solver each) and the Fig. 1 rows (one run).  The machine is shared: ratios, not absolute times,
@@ -168,6 +173,46 @@ def chain(solver, first, ths, times=None):
             raise RuntimeError(f"warm chain: {prev.message}")
         out.append(prev)
     return out
+
+
+# ---------------------------------------------------------------------------
+# 5. scale
+# ---------------------------------------------------------------------------
+def scaling_child(N, ipopt=False, ipopt_max_iter=None):
+    """The RESULT dict of work_precision.SCALING_CHILD at N intervals (Gauss-Legendre degree 3)."""
+    import json
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import work_precision as wp
+    cmd = [sys.executable, "-c", wp.SCALING_CHILD, str(N), "legendre", "3", "1" if ipopt else "0"]
+    if ipopt_max_iter is not None:
+        cmd.append(str(int(ipopt_max_iter)))
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+    if not line:
+        raise RuntimeError(f"scaling child at N = {N} failed: {p.stderr[-800:]}")
+    return json.loads(line[0][7:])
+
+
+def scale_rows():
+    a, b = scaling_child(3000), scaling_child(10000)
+    per_a, per_b = a["newton_s"] / a["newton_iterations"], b["newton_s"] / b["newton_iterations"]
+    growth = (per_b / per_a) / (b["n_unknowns"] / a["n_unknowns"])
+    c = scaling_child(10000, ipopt=True, ipopt_max_iter=1)
+    mb = "{:.0f} MB".format
+    return [
+        {"row": "scale, Newton path: time per iteration, 3,000 -> 10,000 intervals", "ours_s": per_b, "err_ours": math.nan,
+         "baseline_s": per_a, "err_baseline": math.nan, "ratio": f"{growth:.2f} of linear",
+         "target": "linear (<= 1.2 of linear)", "met": bool(growth <= 1.2),
+         "note": f"{a['newton_iterations']} and {b['newton_iterations']} iterations; build {b['build_s']:.2f} s at 10,000"},
+        {"row": "scale, Newton path: peak memory at 10,000 intervals", "ours_s": mb(b["peak_rss_newton_mb"]),
+         "err_ours": math.nan, "baseline_s": math.nan, "err_baseline": math.nan, "ratio": "",
+         "target": "< 500 MB", "met": bool(b["peak_rss_newton_mb"] < 500.0), "note": ""},
+        {"row": "scale, IPOPT path: peak memory at 10,000 intervals (build and first iteration)",
+         "ours_s": mb(c["peak_rss_mb"]), "err_ours": math.nan, "baseline_s": math.nan, "err_baseline": math.nan,
+         "ratio": "", "target": "< 500 MB", "met": bool(c["peak_rss_mb"] < 500.0),
+         "note": f"nlpsol build {c['ipopt_build_s']:.0f} s (CasADi's derivatives of the mapped graph), "
+                 f"then MUMPS on the KKT system"},
+    ]
 
 
 # ---------------------------------------------------------------------------
@@ -353,7 +398,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", default="output/speed_targets")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--sections", default="incline,fig1,generic")
+    ap.add_argument("--sections", default="incline,fig1,generic,scale")
     args = ap.parse_args(argv)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -380,6 +425,8 @@ def main(argv=None):
                     f">= {target:g}x", target)
             r["ratio"], r["met"] = med, bool(np.isfinite(med) and med >= target)
             rows.append(r)
+    if "scale" in secs:
+        rows += scale_rows()
     write_csv(out / "targets.csv", rows)
     lines = ["| row | kinetic_bvp | error | baseline | error | ratio | target | met | note |",
              "|---|---|---|---|---|---|---|---|---|"]

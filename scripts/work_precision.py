@@ -301,13 +301,14 @@ import numpy as np
 from kinetic_bvp.scenes.incline import problem as inc
 from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics, graded_mesh
 N, scheme, K, do_ipopt = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
+ipopt_max_iter = int(sys.argv[5]) if len(sys.argv) > 5 else None      # speed_targets' scale row: 1
 th0 = inc.theta_vector(25, 9, 0.6, 0.5, math.pi / 3)
 th = inc.theta_vector(25, 10, 0.6, 0.5, math.pi / 3)
 from kinetic_bvp.physics.model import ModelOptions
 SMOOTHED = ModelOptions(branch_width=0.01, chain_width=0.02)   # one mesh (the scaling study)
 base = InclineSolver(SMOOTHED)
 nb = base.solve(th0)
-sv = InclineSolver(SMOOTHED, numerics=Numerics(degree=K, scheme=scheme))
+sv = InclineSolver(SMOOTHED, numerics=Numerics(degree=K, scheme=scheme, **({"max_iter": ipopt_max_iter} if ipopt_max_iter else {})))
 mesh = graded_mesh(N, 0.5)
 t0 = time.perf_counter(); col = sv.collocation(N); t_col = time.perf_counter() - t0
 t0 = time.perf_counter(); col.jacobian_assembly(); col.numeric()[0]; col.numeric()[2]   # Newton's functions

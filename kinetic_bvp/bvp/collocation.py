@@ -465,6 +465,7 @@ class Collocation:
             return pt[2], pt[3]
         self._point = None          # the old J and LU go first (70 MB at 10,000 intervals)
         J, g = self.jacobian_assembly()(w, P)
+        g.flags.writeable = False   # remembered: a caller that wrote into it would change the next one's
         self._point = [np.array(w, float), np.array(P, float), J, g, None]
         return J, g
 
@@ -475,6 +476,7 @@ class Collocation:
         if pt is not None and np.array_equal(pt[0], w) and np.array_equal(pt[1], P):
             return pt[3]
         g = np.asarray(buffered(self.numeric()[0])(w, P)[0], float).ravel()
+        g.flags.writeable = False
         self._point = [np.array(w, float), np.array(P, float), None, g, None]
         return g
 

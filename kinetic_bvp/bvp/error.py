@@ -83,14 +83,18 @@ def richardson_estimate(coarse: MeshFunction, fine: MeshFunction, n_sample: int 
     return scaled_error(coarse, fine, n_sample) / (1.0 - 2.0 ** -(K + 1))
 
 
-def algebraic_check(J, g, lu=None):
+#: :func:`algebraic_check`'s ``lu`` when the caller has none: one is computed
+COMPUTE_LU = object()
+
+
+def algebraic_check(J, g, lu=COMPUTE_LU):
     """(||J^-1||_inf estimate, max |J^-1 g|) for the sparse Jacobian J (CasADi or scipy) and residual
     g of the collocation system at a solution (scaled variables); (inf, inf) if J is singular.
 
     J^-1 g is the next Newton correction: the error left by the algebraic solve, to first
     order.  The norm is Hager and Higham's estimate (scipy ``onenormest``) of ||J^-T||_1
     on a sparse LU of J (``lu``: J's own, from :meth:`~kinetic_bvp.bvp.collocation.Collocation.factor_at`,
-    None for a singular J; else one is computed).  Without scipy (an optional dependency) the check
+    None for a singular J; by default one is computed).  Without scipy (an optional dependency) the check
     is skipped: (NaN, 0).
     """
     try:
@@ -103,10 +107,9 @@ def algebraic_check(J, g, lu=None):
     else:
         r, c = J.sparsity().get_triplet()
         A = sps.csc_matrix((np.array(J.nonzeros()).ravel(), (r, c)), shape=J.shape)
-        try:
-            lu = spla.splu(A)
-        except RuntimeError:
-            lu = None
+    if lu is COMPUTE_LU:
+        from .sparse_lu import factorise
+        lu = factorise(A)
     if lu is None:
         return math.inf, math.inf
     g = np.asarray(g, float).ravel()

@@ -88,6 +88,11 @@ def newton_iterations(col: Collocation, w0, P, abstol: float, max_iter: int, lin
     is taken, as it is near a solution), and the last iterate's J and LU stay with the collocation for
     the predictor and the checks that follow.  ``success`` is the iteration's own claim; the
     acceptance is the residual test of :meth:`Workspace._small`.
+
+    Non-finite values differ on purpose: CasADi's max |g| skips NaN (``std::max``), so it reports
+    success on a NaN residual and can accept a trial point with NaN in it; here a non-finite residual
+    at an iterate stops the iteration with that status, and a trial with one is rejected (alpha is
+    halved), so failures that CasADi ran to ``max_iteration_reached`` stop earlier, and say why.
     """
     gcall = buffered(col.numeric()[0])
     w = np.array(w0, float)
@@ -136,6 +141,7 @@ def newton_iterations(col: Collocation, w0, P, abstol: float, max_iter: int, lin
                 return w, f"line search found no descent step at iteration {it}", it, False
             alpha *= 0.5
         w, g, J = trial, gt, Jt
+        Jt = None          # J (and the remembered point) hold it; no second reference past the next step
 
 
 def wall_budget(deadline: float | None, time_limit: float | None) -> float | None:
@@ -173,11 +179,16 @@ class Workspace:
         self.newton = newton_iterations
 
     def collocation(self, n: int) -> Collocation:
-        """The (cached) collocation NLP on n intervals."""
+        """The (cached) collocation NLP on n intervals.  The other sizes' remembered Jacobians and
+        LUs (:meth:`Collocation.jacobian_at`) are dropped: one J and LU per workspace, not one per
+        mesh size of a refinement (70 MB each at 10,000 intervals)."""
         if n not in self._cols:
             t0 = time.perf_counter()
             self._cols[n] = Collocation(self.bvp, n, self.degree, self.scheme)
             self.build_time_s += time.perf_counter() - t0
+        for m, col in self._cols.items():
+            if m != n and col._point is not None:
+                col.forget_point()
         return self._cols[n]
 
     def algebraic_check(self, n: int, w, P):

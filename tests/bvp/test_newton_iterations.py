@@ -120,3 +120,28 @@ def test_the_lu_is_natural_order_superlu_and_none_when_singular():
     assert np.allclose(A @ lu.solve(np.array([1.0, 2.0])), [1.0, 2.0])
     assert sparse_lu.factorise(sps.csc_matrix(np.array([[1.0, 2.0], [2.0, 4.0]]))) is None
     assert sparse_lu.factorise(sps.csc_matrix(np.array([[math.nan, 0.0], [0.0, 1.0]]))) is None
+
+
+def test_the_algebraic_check_computes_an_lu_unless_given_one():
+    import scipy.sparse as sps
+    from kinetic_bvp.bvp.error import algebraic_check
+    A = sps.csc_matrix(2.0 * np.eye(3))
+    norm, step = algebraic_check(A, np.ones(3))                 # no LU given: one is computed
+    assert norm == pytest.approx(0.5) and step == pytest.approx(0.5)
+    assert algebraic_check(A, np.ones(3), lu=sparse_lu.factorise(A)) == (norm, step)
+    assert algebraic_check(A, np.ones(3), lu=None) == (math.inf, math.inf)   # the caller's LU: singular
+
+
+def test_one_remembered_jacobian_per_workspace():
+    # a refinement ladder solves on several N; only the collocation in use keeps its J and LU
+    ws = Workspace(BRATU)
+    col, w0, P, mesh = start_point(ws, 1.0)
+    start = col.decode(w0, mesh, P[1 + N:1 + N + 2], np.zeros(0))[0]
+    ws.solve_on_mesh([3.0], mesh, start, np.zeros(0), method="newton")
+    assert col._point is not None
+    ws.collocation(2 * N)
+    assert col._point is None
+    # and the remembered residual cannot be written into by a caller
+    fun, p, info = ws.solve_on_mesh([3.0], mesh, start, np.zeros(0), method="newton")
+    with pytest.raises(ValueError):
+        info["g"][0] = 1.0

@@ -372,7 +372,7 @@ def test_a_junction_whose_topology_does_not_go_on_is_followed_by_the_fold_search
     asked = []
 
     def fake_locate(solver, st, t, k, value, allow_edge=True, junction=True):
-        asked.append(junction)
+        asked.append((junction, value))
         return globals_junction if junction else fold
     globals_junction = junction
     monkeypatch.setattr(paths, "locate_end", fake_locate)
@@ -381,7 +381,8 @@ def test_a_junction_whose_topology_does_not_go_on_is_followed_by_the_fold_search
         monkeypatch.setattr(paths, name, lambda *a, **k: None)
     solver = SimpleNamespace(continue_exact=fake_continue, _deadline=None)
     leg = paths.walk_leg(solver, SimpleNamespace(theta=th, H=10.0), P.inclination_rad, math.radians(26.0))
-    assert asked[:2] == [True, False]
+    assert asked[0] == (True, pytest.approx(math.radians(26.0)))
+    assert asked[1] == (False, 0.43)           # a fold before the junction only
     assert leg.end is fold and leg.status.startswith("ends at 0.42")
 
 

@@ -149,6 +149,8 @@ class End:
                    "the segments at the mesh nodes; not repeated on a halved mesh)")
         else:
             how = f"located on {self.intervals} intervals, moving {self.change_on_halving:.1e} when they are halved"
+            if self.change_on_halving > END_CHANGE_RTOL * max(abs(self.value), END_VALUE_FLOOR):
+                how += f" (more than {END_CHANGE_RTOL:.0e} relative: numerics.max_intervals was reached)"
         return f"{parameter_text(self.k, self.value)} ({case_text(self.theta)}, H/d {self.H:.4g}), {kind}; {how}"
 
 
@@ -585,6 +587,9 @@ def past_vanishing(solver, end: End, value: float):
 #: a located end (fold, junction) moves by at most this, relative, when its mesh is halved
 #: (:func:`_accurate`; issue 15: folds to 1e-6 relative)
 END_CHANGE_RTOL = 1e-6
+#: the value below which END_CHANGE_RTOL applies to this absolute size instead (an end near 0 would
+#: otherwise be halved to numerics.max_intervals)
+END_VALUE_FLOOR = 1e-2
 
 
 def _accurate(solver, ws, locate, j, th, k: int, x_scale, max_passes: int = 4):
@@ -618,7 +623,7 @@ def _accurate(solver, ws, locate, j, th, k: int, x_scale, max_passes: int = 4):
             return j, j.fun.N, change
         j2 = locate(_resampled(ws, j.fun, halved(j.fun.mesh)), j.p, _leg_theta(th, k, float(j.lam)))
         change = abs(float(j2.lam) - float(j.lam)) if j2 is not None and j2.converged else math.nan
-        if not (change > END_CHANGE_RTOL * abs(float(j.lam))):     # met, or the halved mesh lost it (NaN)
+        if not (change > END_CHANGE_RTOL * max(abs(float(j.lam)), END_VALUE_FLOOR)):   # met, or lost (NaN)
             return j, j.fun.N, change
         # the defect is met but the end still moves by more than END_CHANGE_RTOL when the mesh is
         # halved (stress-run case c0092, a fold in hold-up at 23.748 moving 3.0e-5 on 50 intervals):
@@ -683,7 +688,8 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
                 # the junction's topology does not go on: the located junction may lie beyond a fold
                 # of this family, where the branch ends first (stress-run case c0483: a junction
                 # 2.8e-3 rad ahead, past the vanishing fold 1e-5 rad ahead that ends the branch)
-                end = locate_end(solver, walk.state, th, k, value, allow_edge=ms == MIN_STEPS[-1], junction=False)
+                # a fold before the junction only (beyond it the pinned base's weight is negative)
+                end = locate_end(solver, walk.state, th, k, end.value, allow_edge=ms == MIN_STEPS[-1], junction=False)
             else:
                 _walk_on(solver, leg, end, past, value, verify, _depth, "a segment appears or vanishes", second_pass)
                 break
