@@ -26,9 +26,11 @@ Rows (ratios > 1: kinetic_bvp faster):
    max over y, y' of max |y_h - y| / (1 + max |y|) on 2001 points.
 5. **scale** -- the Newton path's warm re-solve at 3,000 and 10,000 intervals (growth of the time per
    iteration against the growth of the size, and the peak memory at 10,000), and the IPOPT path's
-   peak memory at 10,000 over its build and first iteration (its factorisations are all the same
-   size; the whole solve takes 60-110 s more: ``work_precision.py --sections scaling``).  Each size in
-   its own process (``work_precision.SCALING_CHILD``), the peak as ``ru_maxrss``.
+   peak memory at 10,000 over its build and initialisation (``max_iter`` 0), a lower bound of its
+   peak (994 MB against 1,249-1,333 MB over the whole solve, which takes 60-110 s more and would put
+   ``--quick`` over its 3 minutes: ``work_precision.py --sections scaling``).  Each size in
+   its own process (``work_precision.SCALING_CHILD``; the 10,000-interval one measures the Newton path's
+   peak before it builds IPOPT), the peak as the process's ``VmHWM``.
 
 Times are minima over ``--repeats`` runs after one untimed run, except the cold rows (one run, a
 fresh solver each) and the Fig. 1 rows (one run).  The machine is shared: ratios, not absolute times,
@@ -194,10 +196,11 @@ def scaling_child(N, ipopt=False, ipopt_max_iter=None):
 
 
 def scale_rows():
-    a, b = scaling_child(3000), scaling_child(10000)
+    # one 10,000-interval child for both paths: its Newton peak is taken before IPOPT is built
+    a, b = scaling_child(3000), scaling_child(10000, ipopt=True, ipopt_max_iter=0)
+    c = b
     per_a, per_b = a["newton_s"] / a["newton_iterations"], b["newton_s"] / b["newton_iterations"]
     growth = (per_b / per_a) / (b["n_unknowns"] / a["n_unknowns"])
-    c = scaling_child(10000, ipopt=True, ipopt_max_iter=1)
     mb = "{:.0f} MB".format
     return [
         {"row": "scale, Newton path: time per iteration, 3,000 -> 10,000 intervals", "ours_s": per_b, "err_ours": math.nan,
@@ -207,11 +210,12 @@ def scale_rows():
         {"row": "scale, Newton path: peak memory at 10,000 intervals", "ours_s": mb(b["peak_rss_newton_mb"]),
          "err_ours": math.nan, "baseline_s": math.nan, "err_baseline": math.nan, "ratio": "",
          "target": "< 500 MB", "met": bool(b["peak_rss_newton_mb"] < 500.0), "note": ""},
-        {"row": "scale, IPOPT path: peak memory at 10,000 intervals (build and first iteration)",
+        {"row": "scale, IPOPT path: peak memory at 10,000 intervals, a lower bound (build and initialisation)",
          "ours_s": mb(c["peak_rss_mb"]), "err_ours": math.nan, "baseline_s": math.nan, "err_baseline": math.nan,
          "ratio": "", "target": "< 500 MB", "met": bool(c["peak_rss_mb"] < 500.0),
-         "note": f"nlpsol build {c['ipopt_build_s']:.0f} s (CasADi's derivatives of the mapped graph), "
-                 f"then MUMPS on the KKT system"},
+         "note": f"nlpsol build {c['ipopt_build_s']:.0f} s (CasADi's derivatives of the mapped graph), then "
+                 "MUMPS on the KKT system; the whole solve peaks higher (1,333 MB on 2026-12-24: "
+                 "work_precision.py --sections scaling, 60-110 s more than this row)"},
     ]
 
 

@@ -301,14 +301,32 @@ import numpy as np
 from kinetic_bvp.scenes.incline import problem as inc
 from kinetic_bvp.scenes.incline.solver import InclineSolver, Numerics, graded_mesh
 N, scheme, K, do_ipopt = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
-ipopt_max_iter = int(sys.argv[5]) if len(sys.argv) > 5 else None      # speed_targets' scale row: 1
+ipopt_max_iter = int(sys.argv[5]) if len(sys.argv) > 5 else None      # speed_targets' scale row: 0
+
+
+def peak_mb():
+    # this process's peak resident memory: VmHWM, the high-water mark of its own address space.
+    # Not ru_maxrss: a child started by vfork/exec inherits the parent's peak in it (a 575-MB row
+    # in speed_targets, whose parent had run the other sections; the 100-1,000-interval rows all
+    # 149 MB, the parent's own)
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
 th0 = inc.theta_vector(25, 9, 0.6, 0.5, math.pi / 3)
 th = inc.theta_vector(25, 10, 0.6, 0.5, math.pi / 3)
 from kinetic_bvp.physics.model import ModelOptions
 SMOOTHED = ModelOptions(branch_width=0.01, chain_width=0.02)   # one mesh (the scaling study)
 base = InclineSolver(SMOOTHED)
 nb = base.solve(th0)
-sv = InclineSolver(SMOOTHED, numerics=Numerics(degree=K, scheme=scheme, **({"max_iter": ipopt_max_iter} if ipopt_max_iter else {})))
+sv = InclineSolver(SMOOTHED, numerics=Numerics(degree=K, scheme=scheme))
+if ipopt_max_iter is not None:      # 0: IPOPT's initialisation only (its first KKT factorisation)
+    from dataclasses import replace
+    sv.workspace.policy = replace(sv.workspace.policy, ipopt_max_iter=ipopt_max_iter)
 mesh = graded_mesh(N, 0.5)
 t0 = time.perf_counter(); col = sv.collocation(N); t_col = time.perf_counter() - t0
 t0 = time.perf_counter(); col.jacobian_assembly(); col.numeric()[0]; col.numeric()[2]   # Newton's functions
@@ -322,7 +340,7 @@ for _ in range(3):
     best = min(best, time.perf_counter() - t0); it = st["iterations"]
 out = {"intervals": N, "scheme": scheme, "degree": K, "n_unknowns": col.n_w, "build_s": t_col + t_rf,
        "newton_s": best, "newton_iterations": it, "newton_status": st["status"],
-       "peak_rss_newton_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+       "peak_rss_newton_mb": peak_mb()}
 if do_ipopt:
     wall = sv._ipopt_wall_budget()           # the options of the solve below (its solver is this one)
     t0 = time.perf_counter(); col.solver("ipopt", sv.workspace.ipopt_options(wall)); out["ipopt_build_s"] = time.perf_counter() - t0
@@ -330,7 +348,7 @@ if do_ipopt:
     fp, Hp = sv.predict(f0, H0, th0, th)
     f, H, st = sv.solve_on_mesh(th, mesh, fp, Hp, method="ipopt")
     out.update(ipopt_s=time.perf_counter() - t0, ipopt_iterations=st["iterations"], ipopt_status=st["status"])
-out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # with IPOPT
+out["peak_rss_mb"] = peak_mb()   # with IPOPT
 print("RESULT " + json.dumps(out))
 """
 
