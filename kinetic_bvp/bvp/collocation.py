@@ -460,8 +460,8 @@ class Collocation:
         the predictor at the solution they reach, the acceptance tests and the algebraic error check
         then evaluate and factorise J once per point.  Raises ``RuntimeError`` where the evaluation
         fails."""
-        pt = self._point
-        if pt is not None and pt[2] is not None and np.array_equal(pt[0], w) and np.array_equal(pt[1], P):
+        pt = self._remembered(w, P)
+        if pt is not None and pt[2] is not None:
             return pt[2], pt[3]
         self._point = None          # the old J and LU go first (70 MB at 10,000 intervals)
         J, g = self.jacobian_assembly()(w, P)
@@ -472,8 +472,8 @@ class Collocation:
     def residual_at(self, w, P) -> np.ndarray:
         """g at (w, P): the remembered one at the last point evaluated, else one evaluation (which is
         remembered without its Jacobian)."""
-        pt = self._point
-        if pt is not None and np.array_equal(pt[0], w) and np.array_equal(pt[1], P):
+        pt = self._remembered(w, P)
+        if pt is not None:
             return pt[3]
         g = np.asarray(buffered(self.numeric()[0])(w, P)[0], float).ravel()
         g.flags.writeable = False
@@ -488,6 +488,11 @@ class Collocation:
         if pt[4] is None:
             pt[4] = (sparse_lu.factorise(pt[2]),)
         return pt[4][0]
+
+    def _remembered(self, w, P):
+        """The remembered point's record if it is (w, P) exactly, else None."""
+        pt = self._point
+        return pt if pt is not None and np.array_equal(pt[0], w) and np.array_equal(pt[1], P) else None
 
     def forget_point(self) -> None:
         """Drop the remembered point, its Jacobian and LU (:meth:`jacobian_at`)."""
@@ -533,16 +538,30 @@ class Collocation:
             self._jac = self._jac_with(self.kernels.jac.vm)
         return self._jac
 
-    def _jac_with(self, jint: ca.Function) -> ca.Function:
+    def _interval_entries(self, jint: ca.Function):
+        """Global (row, column) of every nonzero of the one-interval Jacobian ``jint`` mapped over the
+        intervals, in the mapped output's order: interval by interval, column-major inside each."""
+        nx, N, blk = self.bvp.n_x, self.N, self.block
+        rk, ck = (np.asarray(v, np.int64) for v in jint.sparsity_out(0).get_triplet())
+        i = np.arange(N, dtype=np.int64)[:, None]
+        rows = (self.bvp.n_a + i * blk + rk[None, :]).ravel()
+        cols = np.where(ck[None, :] < blk + nx, i * blk + ck[None, :],
+                        N * blk + nx + (ck[None, :] - blk - nx)).ravel()
+        return rows, cols
+
+    def _mapped_jacobian(self, jint: ca.Function):
+        """(the interval Jacobians' nonzeros, nnz x N; the interval residuals) mapped over the mesh,
+        and the boundary rows' Jacobians (by AD of their own, small expressions)."""
         Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = self._args
         nx, N, blk = self.bvp.n_x, self.N, self.block
         vals, rmid = jint.map(N)(Zcols, nxt, self.w_sym[N * blk + nx:], h.T, xs, ps, theta)
-        # global (row, column) of every mapped nonzero: block i, then column-major inside it
-        rk, ck = (np.asarray(v) for v in jint.sparsity_out(0).get_triplet())
-        i = np.arange(N)[:, None]
-        rows_i = (self.bvp.n_a + i * blk + rk[None, :]).ravel()
-        cols_i = np.where(ck[None, :] < blk + nx, i * blk + ck[None, :],
-                          N * blk + nx + (ck[None, :] - blk - nx)).ravel()
+        return vals, rmid, ca.jacobian(ga, self.w_sym), ca.jacobian(gb, self.w_sym)
+
+    def _jac_with(self, jint: ca.Function) -> ca.Function:
+        ga, gb = self._args[8], self._args[9]
+        N, blk = self.N, self.block
+        vals, rmid, Ja, Jb = self._mapped_jacobian(jint)
+        rows_i, cols_i = self._interval_entries(jint)
         order = np.lexsort((rows_i, cols_i))                         # column-major
         # the pattern from its compressed columns, one Python list at a time (CasADi takes lists;
         # three lists of 1.56 million ints at once were a 170-MB peak at 10,000 intervals)
@@ -551,9 +570,6 @@ class Collocation:
         del colind
         assert sp_mid.nnz() == len(order)
         J_mid = ca.sparsity_cast(vals.nz[order.tolist()], sp_mid)
-        # boundary rows: small, by AD of their own expressions
-        Ja = ca.jacobian(ga, self.w_sym)
-        Jb = ca.jacobian(gb, self.w_sym)
         J = J_mid + ca.vertcat(Ja, type(Ja)(N * blk, self.n_w), Jb)
         return ca.Function("jac_g", [self.w_sym, self.P_sym], [J, ca.vertcat(ga, ca.vec(rmid), gb)])
 
@@ -592,29 +608,16 @@ class JacobianAssembly:
     """
 
     def __init__(self, col: Collocation, jint: ca.Function):
-        Zcols, nxt, h, xs, ps, p_phys, theta, g, ga, gb = col._args
-        nx, N, blk, n_a = col.bvp.n_x, col.N, col.block, col.bvp.n_a
-        vals, rmid = jint.map(N)(Zcols, nxt, col.w_sym[N * blk + nx:], h.T, xs, ps, theta)
-        Ja, Jb = ca.jacobian(ga, col.w_sym), ca.jacobian(gb, col.w_sym)
-        f = ca.Function("jac_blocks", [col.w_sym, col.P_sym], [vals, ca.vertcat(ga, ca.vec(rmid), gb), Ja, Jb])
-        self.name = f.name()
-        self._f = f                  # kept alive with its buffer
-        self.buf, self._eval = f.buffer()
-        self.args = [np.zeros(col.n_w), np.zeros(col.n_par)]
-        self.res = [np.zeros(f.nnz_out(i)) for i in range(4)]
-        for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
-        # global (row, column) of every entry, in the order of [Ja nonzeros, vals (block by block,
-        # column-major inside), Jb nonzeros]; then the CSC order of the whole
-        rk, ck = (np.asarray(v, np.int64) for v in jint.sparsity_out(0).get_triplet())
-        i = np.arange(N, dtype=np.int64)[:, None]
-        rows_mid = (n_a + i * blk + rk[None, :]).ravel()
-        cols_mid = np.where(ck[None, :] < blk + nx, i * blk + ck[None, :],
-                            N * blk + nx + (ck[None, :] - blk - nx)).ravel()
-        ra, ca_ = (np.asarray(v, np.int64) for v in f.sparsity_out(2).get_triplet())
-        rb, cb = (np.asarray(v, np.int64) for v in f.sparsity_out(3).get_triplet())
+        ga, gb = col._args[8], col._args[9]
+        N, blk, n_a = col.N, col.block, col.bvp.n_a
+        vals, rmid, Ja, Jb = col._mapped_jacobian(jint)
+        self._f = ca.Function("jac_blocks", [col.w_sym, col.P_sym], [vals, ca.vertcat(ga, ca.vec(rmid), gb), Ja, Jb])
+        self._call = buffered(self._f)       # kept alive with the function it is cached on
+        # global (row, column) of every entry, in the order of [Ja nonzeros, vals, Jb nonzeros]; then
+        # the CSC order of the whole
+        rows_mid, cols_mid = col._interval_entries(jint)
+        ra, ca_ = (np.asarray(v, np.int64) for v in self._f.sparsity_out(2).get_triplet())
+        rb, cb = (np.asarray(v, np.int64) for v in self._f.sparsity_out(3).get_triplet())
         rows = np.concatenate([ra, rows_mid, n_a + N * blk + rb])
         cols = np.concatenate([ca_, cols_mid, cb])
         del rows_mid, cols_mid
@@ -622,16 +625,10 @@ class JacobianAssembly:
         self.indices = rows[self.order].astype(np.int32)
         self.indptr = np.searchsorted(cols[self.order], np.arange(col.n_w + 1)).astype(np.int32)
         self.shape = (col.n_g, col.n_w)
-        self.n_a_nz = len(ra)
 
     def __call__(self, w, P):
         import scipy.sparse as sps
-        self.args[0][:] = np.asarray(w, float).ravel()
-        self.args[1][:] = np.asarray(P, float).ravel()
-        self._eval()
-        if self.buf.ret():
-            raise RuntimeError(f"evaluation of CasADi function {self.name!r} failed (status {self.buf.ret()})")
-        vals, g, ja, jb = self.res
+        vals, g, ja, jb = self._call.raw(w, P)
         data = np.concatenate([ja, vals, jb])[self.order]
         J = sps.csc_matrix((data, self.indices.copy(), self.indptr.copy()), shape=self.shape)
         return J, g.copy()

@@ -52,13 +52,19 @@ class BufferedCall:
                 colind, row = sp.get_ccs()
                 self.layout.append((shape, (np.asarray(row, np.int32), np.asarray(colind, np.int32))))
 
-    def __call__(self, *args):
-        import scipy.sparse as sps
+    def raw(self, *args) -> list:
+        """Evaluate and return the output buffers themselves (each output's nonzeros, column-major):
+        no copies, overwritten by the next call."""
         for a, x in zip(self.args, args):
             a[:] = np.asarray(x, float).ravel(order="F")
         self._eval()
         if self.buf.ret():
             raise RuntimeError(f"evaluation of CasADi function {self.name!r} failed (status {self.buf.ret()})")
+        return self.res
+
+    def __call__(self, *args):
+        import scipy.sparse as sps
+        self.raw(*args)
         out = []
         for r, (shape, ccs) in zip(self.res, self.layout):
             if ccs is None:

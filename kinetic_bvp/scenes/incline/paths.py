@@ -685,10 +685,10 @@ def walk_leg(solver, sol, k: int, value: float, verify: bool = True, _depth: int
         if end is not None and end.layer is not None:       # not an end: the layer family goes on
             past = past_junction(solver, end, value) if _depth < 4 else None
             if past is None:
-                # the junction's topology does not go on: the located junction may lie beyond a fold
-                # of this family, where the branch ends first (stress-run case c0483: a junction
-                # 2.8e-3 rad ahead, past the vanishing fold 1e-5 rad ahead that ends the branch)
-                # a fold before the junction only (beyond it the pinned base's weight is negative)
+                # the junction's topology does not go on: a fold of this family may end the branch
+                # before it (stress-run case c0483: a junction 2.8e-3 rad ahead, past the vanishing
+                # fold 1e-5 rad ahead); looked for up to the junction only (beyond it the pinned
+                # base's weight is negative)
                 end = locate_end(solver, walk.state, th, k, end.value, allow_edge=ms == MIN_STEPS[-1], junction=False)
             else:
                 _walk_on(solver, leg, end, past, value, verify, _depth, "a segment appears or vanishes", second_pass)
